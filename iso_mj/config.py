@@ -1,0 +1,90 @@
+"""Typed, validated configs.
+
+Defaults live here, once; `scenarios/<world>.yaml` overrides them, and keyword
+overrides (from `make_env` or the CLI) override the YAML. Every model forbids unknown
+keys, so a typo is an error that names the field and lists the allowed ones.
+"""
+
+from __future__ import annotations
+
+from typing import Any, TypeVar
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from iso_mj.resources import scenario_yaml
+
+
+class ConfigError(ValueError):
+    """A config value is unknown or out of range; the message says which and what is allowed."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+class WorldConfig(_Strict):
+    """Fields every world shares."""
+
+    n_agents: int = Field(4, ge=1, le=256, description="Number of robots.")
+    seed: int = Field(0, ge=0, description="Seed of the first reset when reset() gets none.")
+    max_steps: int = Field(200, ge=1, le=100_000, description="Env steps before truncation.")
+    timestep: float = Field(0.01, gt=0.0, le=0.05, description="MuJoCo timestep (s).")
+    frame_skip: int = Field(10, ge=1, le=100, description="Physics steps per env step.")
+    arena_size: float = Field(20.0, gt=2.0, le=500.0, description="Side of the square arena (m).")
+    intent_labels: bool = Field(True, description="Compute the online intention label of each robot in infos.")
+
+
+class NavigationConfig(WorldConfig):
+    """navigation_v0: point masses reach their own targets among obstacles."""
+
+    n_obstacles: int = Field(6, ge=0, le=200, description="Random cylinders placed at each reset.")
+    obstacle_radius: tuple[float, float] = Field((0.4, 0.9), description="Smallest and largest obstacle radius (m).")
+    target_radius: float = Field(0.5, gt=0.0, le=5.0, description="A robot within this distance of its target has reached it (m).")
+    max_speed: float = Field(2.0, gt=0.0, le=10.0, description="Speed of a move command (m/s).")
+    min_start_goal_distance: float = Field(4.0, ge=0.0, description="Targets are at least this far from their robot's start (m).")
+    n_neighbours: int = Field(3, ge=0, le=32, description="Nearest robots in each observation (zero-padded).")
+    n_obstacles_observed: int = Field(3, ge=0, le=32, description="Nearest obstacles in each observation (zero-padded).")
+    reward_target: float = Field(10.0, description="Reward on reaching the target.")
+    reward_collision: float = Field(-5.0, description="Reward for each new contact with a robot, wall or obstacle.")
+    reward_step: float = Field(-0.1, description="Reward per step while the robot is in play.")
+
+    @model_validator(mode="after")
+    def _radius_range(self) -> "NavigationConfig":
+        low, high = self.obstacle_radius
+        if not 0.0 < low <= high:
+            raise ValueError(f"obstacle_radius must be (low, high) with 0 < low <= high, got {self.obstacle_radius}")
+        return self
+
+
+C = TypeVar("C", bound=BaseModel)
+
+
+def _describe(error: ValidationError, model: type[BaseModel], where: str) -> str:
+    lines = []
+    allowed = ", ".join(model.model_fields)
+    for err in error.errors():
+        field = ".".join(str(p) for p in err["loc"]) or "(config)"
+        if err["type"] == "extra_forbidden":
+            lines.append(f"{where}: unknown field {field!r}; allowed fields: {allowed}")
+        else:
+            lines.append(f"{where}: {field} = {err.get('input')!r}: {err['msg']}")
+    return "\n".join(lines)
+
+
+def validate(model: type[C], values: dict[str, Any], where: str) -> C:
+    """Build `model` from `values`, turning pydantic's errors into one ConfigError."""
+    try:
+        return model.model_validate(values)
+    except ValidationError as error:
+        raise ConfigError(_describe(error, model, where)) from None
+
+
+def load_world_config(world: str, model: type[C], overrides: dict[str, Any]) -> C:
+    """The world's YAML defaults with `overrides` on top, validated."""
+    path = scenario_yaml(world)
+    with open(path) as f:
+        values = yaml.safe_load(f) or {}
+    if not isinstance(values, dict):
+        raise ConfigError(f"{path}: expected a mapping of field: value, got {type(values).__name__}")
+    return validate(model, {**values, **overrides}, where=f"{world} config")

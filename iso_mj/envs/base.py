@@ -1,0 +1,241 @@
+"""The one ParallelEnv that every world shares.
+
+A world is a subclass that fills a small set of hooks, in the manner of dm_control's
+composer tasks and MPE's scenarios:
+
+    _build_world()          compose the MJCF and compile it once (a sim.World)
+    _initialize_episode(rng)  place robots, targets, obstacles; randomness only from rng
+    _actions_to_ctrl(actions, live)  the validated actions (n, ...) -> one ctrl array
+    _after_physics()        read contacts and positions; return StepOutcome
+    _observations()         (n, obs_dim) float32, one row per robot
+    state()                 the global state vector
+
+This base does everything else once for all worlds: action validation (a bad action
+raises before the world is touched), stepping with `mj_step(nstep=frame_skip)`,
+the agent list, truncation, and the PettingZoo dicts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Generic, Mapping, TypeVar
+
+import gymnasium
+import mujoco
+import numpy as np
+from pettingzoo import ParallelEnv
+
+from iso_mj.config import WorldConfig
+from iso_mj.sim.world import World
+
+ConfigT = TypeVar("ConfigT", bound=WorldConfig)
+
+
+@dataclass
+class StepOutcome:
+    """What a world reports after the physics of one env step, one entry per robot."""
+
+    rewards: np.ndarray  # (n,) float
+    terminated: np.ndarray  # (n,) bool: out of play from now on
+    success: bool = False  # the episode's task is complete
+    failure: bool = False  # the episode is lost (ends for everyone)
+    events: dict[str, float] = field(default_factory=dict)  # counts for episode stats, e.g. collisions
+
+
+class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
+    """A PettingZoo ParallelEnv over one compiled MuJoCo world."""
+
+    world_name: ClassVar[str] = ""
+    version: ClassVar[int] = 0
+    intents: ClassVar[tuple[str, ...]] = ()
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": [], "is_parallelizable": True}
+
+    def __init__(self, config: ConfigT):
+        self.config = config
+        self.world: World = self._build_world()
+        self.model: mujoco.MjModel = self.world.model
+        self.data: mujoco.MjData = self.world.data
+        self.frame_skip: int = config.frame_skip
+        self.possible_agents: list[str] = list(self.world.robot_names)
+        self._n = len(self.possible_agents)
+        self._index = {agent: i for i, agent in enumerate(self.possible_agents)}
+        # One space object per agent, always the same one: PettingZoo seeds them one by one.
+        self._action_spaces = {a: self._make_action_space() for a in self.possible_agents}
+        self._observation_spaces = {a: self._make_observation_space() for a in self.possible_agents}
+        self._example_space = self._action_spaces[self.possible_agents[0]]
+        self.state_space: gymnasium.spaces.Box = self._make_state_space()
+        self._rng = np.random.default_rng(config.seed)
+        self.agents: list[str] = []
+        self._live = np.zeros(self._n, dtype=bool)
+        self._ctrl = np.zeros(self.model.nu)
+        self.step_count = 0
+        self.episode_stats: dict[str, float] = {}
+
+    # ------------------------------------------------------------------ hooks
+
+    def _build_world(self) -> World:
+        raise NotImplementedError
+
+    def _make_action_space(self) -> gymnasium.Space:
+        raise NotImplementedError
+
+    def _make_observation_space(self) -> gymnasium.spaces.Box:
+        raise NotImplementedError
+
+    def _make_state_space(self) -> gymnasium.spaces.Box:
+        raise NotImplementedError
+
+    def _initialize_episode(self, rng: np.random.Generator) -> None:
+        raise NotImplementedError
+
+    def _actions_to_ctrl(self, actions: np.ndarray, live: np.ndarray) -> np.ndarray:
+        """`actions` has one row per robot (zeros for robots out of play)."""
+        raise NotImplementedError
+
+    def _after_physics(self) -> StepOutcome:
+        raise NotImplementedError
+
+    def _observations(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _infos(self) -> list[dict[str, Any]]:
+        """Per-robot info dicts (all n robots; the base keeps the live ones)."""
+        return [{} for _ in range(self._n)]
+
+    def state(self) -> np.ndarray:
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ PettingZoo API
+
+    @property
+    def name(self) -> str:
+        return f"{self.world_name}_v{self.version}"
+
+    @property
+    def n_agents(self) -> int:
+        return self._n
+
+    @property
+    def live(self) -> np.ndarray:
+        """(n,) bool: robots still in play."""
+        return self._live.copy()
+
+    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> gymnasium.Space:
+        return self._action_spaces[agent]
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        mujoco.mj_resetData(self.model, self.data)
+        self._initialize_episode(self._rng)
+        mujoco.mj_forward(self.model, self.data)
+        self.agents = list(self.possible_agents)
+        self._live[:] = True
+        self.step_count = 0
+        self.episode_stats = {"return": 0.0, "success": 0.0, "failure": 0.0}
+        obs = self._observations()
+        infos = self._infos()
+        return dict(zip(self.agents, obs)), dict(zip(self.agents, infos))
+
+    def step(self, actions: Mapping[str, Any]):
+        if not self.agents:
+            raise RuntimeError(f"{self.name}: step() called with no agents in play; call reset() first")
+        full = self._validate_actions(actions)
+        agents = self.agents
+        self.world.step(self._actions_to_ctrl(full, self._live))
+        self.step_count += 1
+        outcome = self._after_physics()
+
+        all_live = len(agents) == self._n
+        live_idx = slice(None) if all_live else np.flatnonzero(self._live)
+        rewards = outcome.rewards[live_idx]
+        ended = outcome.success or outcome.failure
+        terminated = outcome.terminated[live_idx] | ended
+        truncate = self.step_count >= self.config.max_steps and not ended
+
+        stats = self.episode_stats
+        stats["return"] += float(rewards.sum())
+        for key, value in outcome.events.items():
+            stats[key] = stats.get(key, 0.0) + value
+        stats["success"] = float(outcome.success)
+        stats["failure"] = float(outcome.failure)
+
+        obs = self._observations()[live_idx]
+        infos = self._infos()
+        if not all_live:
+            infos = [infos[i] for i in live_idx]
+        terminated_list = terminated.tolist()
+        truncated_list = [truncate] * len(agents)
+        if truncate or ended or any(terminated_list):
+            done = terminated | truncate
+            self._live[np.flatnonzero(self._live)[done]] = False
+            self.agents = [a for a, d in zip(agents, done) if not d]
+        return (
+            dict(zip(agents, obs)),
+            dict(zip(agents, rewards.tolist())),
+            dict(zip(agents, terminated_list)),
+            dict(zip(agents, truncated_list)),
+            dict(zip(agents, infos)),
+        )
+
+    def close(self) -> None:
+        self.agents = []
+
+    # ------------------------------------------------------------------ validation
+
+    def _validate_actions(self, actions: Mapping[str, Any]) -> np.ndarray:
+        """One array of actions for all n robots, or ValueError before anything moves."""
+        if not isinstance(actions, Mapping):
+            raise ValueError(f"{self.name}: actions must be a dict agent -> action, got {type(actions).__name__}")
+        agents = self.agents
+        try:
+            stacked = [actions[a] for a in agents]
+        except KeyError:
+            stacked = None
+        if stacked is None or len(actions) != len(agents):
+            unknown = sorted(map(str, set(actions) - set(agents)))
+            missing = [a for a in agents if a not in actions]
+            raise ValueError(
+                f"{self.name}: actions must name exactly the agents in play {agents}; "
+                f"unknown or out of play: {unknown}, missing: {missing}"
+            )
+        space = self._example_space
+        try:
+            values = np.asarray(stacked)
+        except (ValueError, TypeError):  # ragged: the per-agent check below names the culprit
+            values = None
+        if values is None or not self._all_ok(values, len(agents)):
+            bad = next((a for a in agents if not self._action_ok(actions[a])), agents[0])
+            raise ValueError(
+                f"{self.name}: action for agent {bad!r} is {actions[bad]!r}, which is not in its action space {space}"
+            )
+        full = np.zeros((self._n, *space.shape), dtype=np.float64)
+        full[self._live] = values
+        return full
+
+    def _all_ok(self, values: np.ndarray, n_live: int) -> bool:
+        """Vectorised check of the stacked actions (the fast path of every step)."""
+        space = self._example_space
+        if isinstance(space, gymnasium.spaces.Discrete):
+            return (
+                values.dtype.kind in "iu"
+                and values.shape == (n_live,)
+                and bool(((values >= space.start) & (values < space.start + space.n)).all())
+            )
+        return (
+            values.dtype.kind in "fiu"
+            and values.shape == (n_live, *space.shape)
+            and bool(np.isfinite(values).all())
+            and bool(((values >= space.low) & (values <= space.high)).all())
+        )
+
+    def _action_ok(self, action: Any) -> bool:
+        """The same check for one agent's action, to name the one that is wrong."""
+        try:
+            value = np.asarray(action)
+        except (ValueError, TypeError):
+            return False
+        return self._all_ok(value[None], 1) if value.dtype != object else False

@@ -1,0 +1,26 @@
+"""Name -> (env class, config class), and `make_env`."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from iso_mj.config import ConfigError, NavigationConfig, WorldConfig, load_world_config
+from iso_mj.envs.base import MujocoParallelEnv
+from iso_mj.envs.navigation import NavigationEnv
+
+WORLDS: dict[str, tuple[type[MujocoParallelEnv], type[WorldConfig]]] = {
+    "navigation": (NavigationEnv, NavigationConfig),
+}
+
+
+def make_env(name: str, **overrides: Any) -> MujocoParallelEnv:
+    """The ParallelEnv of world `name` (unwrapped), its YAML defaults overridden by keywords.
+
+    `make_env("navigation", n_agents=8, seed=0)`; an unknown world, an unknown key or a
+    value out of range raises ConfigError (a ValueError) that names it and what is allowed.
+    """
+    key = name.removesuffix("_v0")
+    if key not in WORLDS:
+        raise ConfigError(f"unknown world {name!r}; known worlds: {', '.join(sorted(WORLDS))}")
+    env_cls, config_cls = WORLDS[key]
+    return env_cls(load_world_config(key, config_cls, overrides))

@@ -1,0 +1,1 @@
+"""iso_mj.learners"""
