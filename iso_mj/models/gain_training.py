@@ -1,0 +1,555 @@
+"""Supervised training and evaluation of GAIN on a labelled intention data set.
+
+Used by ``iso-mj gain train`` / ``iso-mj gain eval``; also usable from Python.
+
+Data set (.npz, written by ``iso_mj.intent.dataset``); S rows, one per (episode, step):
+
+=============  ================  ===============================================
+key            dtype, shape      meaning
+=============  ================  ===============================================
+obs            float32 (S,N,d)   per-agent observation
+labels         int64 (S,N)       intention index into meta["intents"], -1 = none
+alive          bool (S,N)        agent in play (False: padded or out of play)
+episode        int64 (S,)        episode id
+step           int64 (S,)        step within the episode
+positions      float32 (S,N,2)   agent positions (sparse / hierarchical graphs)
+meta           JSON str          world, intents, n_agents, obs_dim, version
+=============  ================  ===============================================
+
+Training: episodes are cut into windows of ``window`` steps (truncated BPTT);
+each window is prefixed by up to ``burn_in`` earlier steps of its episode that
+warm the GRU up and carry no loss.  The GRU state is zero at a window's first
+row.  Validation loss (same windows) drives early stopping; the best state is
+checkpointed.  Final metrics run the GRU over whole episodes with the hidden
+state carried, as when acting.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import tempfile
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from iso_mj.models.gain import GAIN, GAINConfig, intention_loss
+
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "CHECKPOINT_VERSION",
+    "GAINCheckpointError",
+    "IntentDataset",
+    "classification_metrics",
+    "evaluate_gain",
+    "load_gain_checkpoint",
+    "load_intent_dataset",
+    "save_gain_checkpoint",
+    "train_gain",
+]
+
+CHECKPOINT_FORMAT = "iso-mj/gain"
+CHECKPOINT_VERSION = 1
+_KEYS = {
+    "obs": (np.floating, 3),
+    "labels": (np.integer, 2),
+    "alive": (np.bool_, 2),
+    "episode": (np.integer, 1),
+    "step": (np.integer, 1),
+    "positions": (np.floating, 3),
+}
+
+
+# ---------------------------------------------------------------------------
+# Data
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class IntentDataset:
+    """A loaded, validated labelled data set (arrays as in the module docstring)."""
+
+    obs: np.ndarray
+    labels: np.ndarray
+    alive: np.ndarray
+    episode: np.ndarray
+    step: np.ndarray
+    positions: np.ndarray
+    meta: dict
+    path: str = ""
+
+    @property
+    def intents(self) -> list[str]:
+        return list(self.meta["intents"])
+
+    def episodes(self) -> dict[int, np.ndarray]:
+        """Episode id -> row indices sorted by step."""
+        out: dict[int, np.ndarray] = {}
+        order = np.lexsort((self.step, self.episode))
+        ep_sorted = self.episode[order]
+        cuts = np.flatnonzero(np.diff(ep_sorted)) + 1
+        for rows in np.split(order, cuts):
+            if len(rows):
+                out[int(self.episode[rows[0]])] = rows
+        return out
+
+
+def load_intent_dataset(path: str | os.PathLike) -> IntentDataset:
+    """Load and check an intention data set; ValueError with the reason if malformed."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"intention data set not found: {path}")
+    try:
+        z = np.load(path, allow_pickle=False)
+        arrays = {k: z[k] for k in z.files}
+    except Exception as exc:  # zipfile / pickle / format errors
+        raise ValueError(f"{path}: not a readable .npz data set ({type(exc).__name__}: {exc})") from exc
+    missing = [k for k in (*_KEYS, "meta") if k not in arrays]
+    if missing:
+        raise ValueError(f"{path}: missing keys {missing} (has {sorted(arrays)})")
+    for k, (kind, ndim) in _KEYS.items():
+        a = arrays[k]
+        if not np.issubdtype(a.dtype, kind) or a.ndim != ndim:
+            raise ValueError(f"{path}: {k} must be {kind.__name__} with {ndim} dims, got {a.dtype} {a.shape}")
+    try:
+        meta = json.loads(str(arrays["meta"]))
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: meta is not a JSON string: {exc}") from exc
+    if not isinstance(meta, dict) or not isinstance(meta.get("intents"), list) or not meta["intents"]:
+        raise ValueError(f"{path}: meta must be a JSON object with a non-empty 'intents' list")
+    S, N, d = arrays["obs"].shape
+    shapes = {"labels": (S, N), "alive": (S, N), "episode": (S,), "step": (S,), "positions": (S, N, 2)}
+    for k, shp in shapes.items():
+        if arrays[k].shape != shp:
+            raise ValueError(f"{path}: {k} has shape {arrays[k].shape}, expected {shp} (obs is {(S, N, d)})")
+    C = len(meta["intents"])
+    lab = arrays["labels"]
+    if lab.size and (lab.min() < -1 or lab.max() >= C):
+        raise ValueError(f"{path}: labels must be in [-1, {C - 1}] for {C} intents, got [{lab.min()}, {lab.max()}]")
+    if S == 0:
+        raise ValueError(f"{path}: empty data set")
+    return IntentDataset(
+        obs=arrays["obs"].astype(np.float32, copy=False),
+        labels=lab.astype(np.int64, copy=False),
+        alive=arrays["alive"].astype(bool, copy=False),
+        episode=arrays["episode"].astype(np.int64, copy=False),
+        step=arrays["step"].astype(np.int64, copy=False),
+        positions=arrays["positions"].astype(np.float32, copy=False),
+        meta=meta,
+        path=str(path),
+    )
+
+
+def _windows(rows_by_ep: list[np.ndarray], window: int, burn_in: int) -> tuple[np.ndarray, np.ndarray]:
+    """(W, T) row indices (-1 = time padding) and (W, T) loss flags, T = window + burn_in."""
+    T = window + burn_in
+    idx, keep = [], []
+    for rows in rows_by_ep:
+        for s in range(0, len(rows), window):
+            b0 = max(0, s - burn_in)
+            seg = rows[b0 : s + window]
+            r = np.full(T, -1, dtype=np.int64)
+            k = np.zeros(T, dtype=bool)
+            r[: len(seg)] = seg
+            k[s - b0 : len(seg)] = True
+            idx.append(r)
+            keep.append(k)
+    if not idx:
+        return np.zeros((0, T), np.int64), np.zeros((0, T), bool)
+    return np.stack(idx), np.stack(keep)
+
+
+class _Tensors:
+    """The data set as tensors on a device, gathered by (B, T) row-index arrays."""
+
+    def __init__(self, ds: IntentDataset, device: torch.device):
+        self.obs = torch.from_numpy(ds.obs).to(device)
+        self.labels = torch.from_numpy(ds.labels).to(device)
+        self.alive = torch.from_numpy(ds.alive).to(device)
+        self.pos = torch.from_numpy(ds.positions).to(device)
+        self.device = device
+
+    def batch(self, idx: np.ndarray, keep: np.ndarray | None = None):
+        i = torch.from_numpy(idx).to(self.device)
+        valid = i >= 0
+        j = i.clamp_min(0)
+        obs, pos = self.obs[j], self.pos[j]  # (B, T, N, .)
+        mask = self.alive[j] & valid[..., None]
+        lab_ok = valid if keep is None else valid & torch.from_numpy(keep).to(self.device)
+        labels = torch.where(lab_ok[..., None], self.labels[j], torch.full_like(self.labels[j], -1))
+        return obs, mask, pos, labels
+
+
+# ---------------------------------------------------------------------------
+# Checkpoints
+# ---------------------------------------------------------------------------
+
+
+class GAINCheckpointError(ValueError):
+    """A checkpoint file that exists but is not a readable GAIN checkpoint."""
+
+
+def _atomic_write(path: Path, write: Callable[[str], None]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save_gain_checkpoint(path: str | os.PathLike, model: GAIN, intents: list[str], extra: dict | None = None) -> None:
+    """Write {format, format_version, config, state_dict, intents, extra} atomically (temp + os.replace)."""
+    payload = {
+        "format": CHECKPOINT_FORMAT,
+        "format_version": CHECKPOINT_VERSION,
+        "config": model.config.to_dict(),
+        "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+        "intents": list(intents),
+        "extra": extra or {},
+    }
+    _atomic_write(Path(path), lambda tmp: torch.save(payload, tmp))
+
+
+def load_gain_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> tuple[GAIN, dict]:
+    """Load (model in eval mode, info {intents, config, extra, format_version}).
+
+    FileNotFoundError if the file is missing; GAINCheckpointError (a
+    ValueError) naming the file if it is corrupt, not a GAIN checkpoint, of a
+    newer format version, or its weights do not fit its config.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"GAIN checkpoint not found: {path}")
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as exc:
+        raise GAINCheckpointError(f"{path}: corrupt or unreadable GAIN checkpoint ({type(exc).__name__}: {exc})") from exc
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise GAINCheckpointError(f"{path}: not a GAIN checkpoint (no format tag {CHECKPOINT_FORMAT!r})")
+    version = payload.get("format_version")
+    if not isinstance(version, int) or version > CHECKPOINT_VERSION:
+        raise GAINCheckpointError(f"{path}: checkpoint format version {version!r}, this code reads <= {CHECKPOINT_VERSION}")
+    try:
+        config = GAINConfig.from_dict(payload["config"])
+        model = GAIN(config)
+        model.load_state_dict(payload["state_dict"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        raise GAINCheckpointError(f"{path}: checkpoint does not rebuild a GAIN ({type(exc).__name__}: {exc})") from exc
+    model.to(map_location).eval()
+    info = {
+        "intents": list(payload.get("intents", [])),
+        "config": config,
+        "extra": payload.get("extra", {}),
+        "format_version": version,
+    }
+    return model, info
+
+
+# ---------------------------------------------------------------------------
+# Metrics
+# ---------------------------------------------------------------------------
+
+
+def classification_metrics(y_true: np.ndarray, y_pred: np.ndarray, intents: list[str]) -> dict:
+    """Accuracy, majority-class rate, per-class precision/recall/support, confusion [true][pred]."""
+    C = len(intents)
+    y_true = np.asarray(y_true, dtype=np.int64)
+    y_pred = np.asarray(y_pred, dtype=np.int64)
+    conf = np.zeros((C, C), dtype=np.int64)
+    np.add.at(conf, (y_true, y_pred), 1)
+    n = int(conf.sum())
+    tp = np.diag(conf)
+    support = conf.sum(1)
+    predicted = conf.sum(0)
+    per_class = {}
+    for c, name in enumerate(intents):
+        per_class[name] = {
+            "precision": float(tp[c] / predicted[c]) if predicted[c] else 0.0,
+            "recall": float(tp[c] / support[c]) if support[c] else 0.0,
+            "support": int(support[c]),
+        }
+    return {
+        "n": n,
+        "accuracy": float(tp.sum() / n) if n else 0.0,
+        "majority_rate": float(support.max() / n) if n else 0.0,
+        "per_class": per_class,
+        "confusion": conf.tolist(),
+        "intents": list(intents),
+    }
+
+
+def _plot_confusion(metrics: dict, path: Path, title: str) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    conf = np.asarray(metrics["confusion"], dtype=float)
+    names = metrics["intents"]
+    rows = conf.sum(1, keepdims=True)
+    frac = np.divide(conf, rows, out=np.zeros_like(conf), where=rows > 0)
+    C = len(names)
+    fig = Figure(figsize=(1.2 * C + 2.5, 1.1 * C + 2))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    im = ax.imshow(frac, vmin=0, vmax=1, cmap="Blues")
+    ax.set_xticks(range(C), names, rotation=45, ha="right")
+    ax.set_yticks(range(C), names)
+    ax.set_xlabel("predicted")
+    ax.set_ylabel("true")
+    for i in range(C):
+        for j in range(C):
+            ax.text(j, i, f"{int(conf[i, j])}", ha="center", va="center", color="white" if frac[i, j] > 0.5 else "black", fontsize=8)
+    ax.set_title(f"{title}  (accuracy {metrics['accuracy']:.3f}, n={metrics['n']})", fontsize=9)
+    fig.colorbar(im, ax=ax, fraction=0.046, label="row share")
+    fig.tight_layout()
+    _atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=120))
+
+
+@torch.no_grad()
+def _predict_episodes(
+    model: GAIN, data: _Tensors, rows_by_ep: list[np.ndarray], batch: int
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Run whole episodes (hidden carried): labelled (y_true, y_pred) of alive agents, and the mean loss."""
+    model.eval()
+    ys, ps = [], []
+    tot, n = 0.0, 0
+    order = sorted(range(len(rows_by_ep)), key=lambda e: len(rows_by_ep[e]))
+    for b0 in range(0, len(order), batch):
+        eps = [rows_by_ep[e] for e in order[b0 : b0 + batch]]
+        T = max(len(r) for r in eps)
+        idx = np.full((len(eps), T), -1, dtype=np.int64)
+        for k, r in enumerate(eps):
+            idx[k, : len(r)] = r
+        obs, mask, pos, labels = data.batch(idx)
+        out = model.forward_sequence(obs, mask=mask, positions=pos)
+        loss, st = model.loss(out, labels, mask)
+        tot += float(loss) * max(1, st["n_labelled"])
+        n += max(1, st["n_labelled"])
+        sel = mask & (labels >= 0)
+        ys.append(labels[sel].cpu().numpy())
+        ps.append(out.logits.argmax(-1)[sel].cpu().numpy())
+    if not ys:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), float("nan")
+    return np.concatenate(ys), np.concatenate(ps), tot / max(1, n)
+
+
+def _window_loss(model: GAIN, data: _Tensors, idx: np.ndarray, keep: np.ndarray, batch: int) -> float:
+    """Mean per-agent loss over windows (weighted by labelled agents)."""
+    model.eval()
+    tot, n = 0.0, 0
+    with torch.no_grad():
+        for b0 in range(0, len(idx), batch):
+            obs, mask, pos, labels = data.batch(idx[b0 : b0 + batch], keep[b0 : b0 + batch])
+            out = model.forward_sequence(obs, mask=mask, positions=pos)
+            loss, st = model.loss(out, labels, mask)
+            w = max(1, st["n_labelled"])
+            tot += float(loss.detach()) * w
+            n += w
+    return tot / max(1, n)
+
+
+def _resolve_device(device: str | torch.device | None) -> torch.device:
+    if device is None:
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(device)
+
+
+def _seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+# ---------------------------------------------------------------------------
+# Train / evaluate
+# ---------------------------------------------------------------------------
+
+
+def train_gain(
+    data_path: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    config: GAINConfig | None = None,
+    val_path: str | os.PathLike | None = None,
+    *,
+    epochs: int = 50,
+    batch: int = 32,
+    lr: float = 5e-4,
+    patience: int = 5,
+    seed: int = 0,
+    window: int = 32,
+    burn_in: int = 8,
+    val_fraction: float = 0.2,
+    grad_clip: float = 1.0,
+    device: str | torch.device | None = None,
+    progress: bool = True,
+    on_epoch: Callable[[dict], None] | None = None,
+) -> dict:
+    """Train GAIN on ``data_path``; write ``out_dir/gain.pt``, ``metrics.json``, ``confusion.png``.
+
+    ``config``'s obs_dim / n_intents are filled from the data (a non-zero
+    value that disagrees raises).  Validation: ``val_path`` if given, else a
+    ``val_fraction`` share of the episodes (at least one when there are two or
+    more; split by a ``seed``-ed shuffle).  Adam with lr (Table 5's intent
+    learning rate 5e-4), gradient clipping, early stopping after ``patience``
+    epochs without a better validation loss; the best weights are kept.
+    ``on_epoch`` gets {"epoch", "train/loss", "val/loss", ...} after every
+    epoch.  Deterministic for a given seed on CPU.
+
+    Returns the metrics dict written to metrics.json: "val" (accuracy,
+    majority_rate, per_class, confusion, ...), "train" (same on the training
+    episodes), "history", "best_epoch", "config", "checkpoint", "data".
+    """
+    _seed_everything(seed)
+    dev = _resolve_device(device)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ds = load_intent_dataset(data_path)
+    config = config or GAINConfig()
+    d, C = ds.obs.shape[2], len(ds.intents)
+    for name, want in (("obs_dim", d), ("n_intents", C)):
+        have = getattr(config, name)
+        if have not in (0, want):
+            raise ValueError(f"config.{name}={have} but the data set {ds.path} has {want}")
+    config = replace(config, obs_dim=d, n_intents=C)
+
+    train_eps = ds.episodes()
+    if val_path is not None:
+        vds = load_intent_dataset(val_path)
+        if vds.intents != ds.intents or vds.obs.shape[1:] != ds.obs.shape[1:]:
+            raise ValueError(
+                f"validation set {val_path} does not match training set: intents {vds.intents} vs {ds.intents}, "
+                f"obs {vds.obs.shape[1:]} vs {ds.obs.shape[1:]}"
+            )
+        train_rows = list(train_eps.values())
+        val_rows = list(vds.episodes().values())
+    else:
+        vds = ds
+        ids = sorted(train_eps)
+        perm = np.random.default_rng(seed).permutation(len(ids))
+        n_val = int(round(val_fraction * len(ids))) if len(ids) > 1 else 0
+        n_val = max(1, n_val) if len(ids) > 1 else 0
+        val_ids = {ids[k] for k in perm[:n_val]}
+        train_rows = [train_eps[e] for e in ids if e not in val_ids]
+        val_rows = [train_eps[e] for e in ids if e in val_ids]
+
+    model = GAIN(config).to(dev)
+    train_flat = np.concatenate(train_rows)
+    alive = ds.alive[train_flat]
+    feats = ds.obs[train_flat][alive]
+    if len(feats):
+        model.obs_shift.copy_(torch.from_numpy(feats.mean(0)))
+        model.obs_scale.copy_(torch.from_numpy(np.maximum(feats.std(0), 1e-6)))
+
+    tdata = _Tensors(ds, dev)
+    vdata = tdata if vds is ds else _Tensors(vds, dev)
+    t_idx, t_keep = _windows(train_rows, window, burn_in)
+    v_idx, v_keep = _windows(val_rows, window, burn_in)
+    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    gen = np.random.default_rng(seed)
+
+    ckpt = out / "gain.pt"
+    history: list[dict] = []
+    best, best_epoch, bad = float("inf"), -1, 0
+    best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    from tqdm.auto import tqdm
+
+    bar = tqdm(range(1, epochs + 1), desc="gain train", unit="epoch", disable=not progress)
+    for epoch in bar:
+        model.train()
+        order = gen.permutation(len(t_idx))
+        tot, n = 0.0, 0
+        for b0 in range(0, len(order), batch):
+            sel = order[b0 : b0 + batch]
+            obs, mask, pos, labels = tdata.batch(t_idx[sel], t_keep[sel])
+            outp = model.forward_sequence(obs, mask=mask, positions=pos)
+            loss, st = model.loss(outp, labels, mask)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            if grad_clip:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+            opt.step()
+            w = max(1, st["n_labelled"])
+            tot += float(loss.detach()) * w
+            n += w
+        train_loss = tot / max(1, n)
+        val_loss = _window_loss(model, vdata, v_idx, v_keep, batch) if len(v_idx) else train_loss
+        rec = {"epoch": epoch, "train/loss": train_loss, "val/loss": val_loss}
+        history.append(rec)
+        if val_loss < best - 1e-6:
+            best, best_epoch, bad = val_loss, epoch, 0
+            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            save_gain_checkpoint(ckpt, model, ds.intents, {"epoch": epoch, "val_loss": val_loss, "meta": ds.meta})
+        else:
+            bad += 1
+        bar.set_postfix(train=f"{train_loss:.4f}", val=f"{val_loss:.4f}", best=best_epoch)
+        if on_epoch is not None:
+            on_epoch(rec)
+        if bad >= patience:
+            break
+    bar.close()
+    model.load_state_dict(best_state)
+    if best_epoch < 0:  # no epoch ran
+        save_gain_checkpoint(ckpt, model, ds.intents, {"epoch": 0, "meta": ds.meta})
+
+    yv, pv, lv = _predict_episodes(model, vdata, val_rows, batch)
+    yt, pt, lt = _predict_episodes(model, tdata, train_rows, batch)
+    val_metrics = {**classification_metrics(yv, pv, ds.intents), "loss": lv}
+    train_metrics = {**classification_metrics(yt, pt, ds.intents), "loss": lt}
+    result = {
+        "val": val_metrics,
+        "train": train_metrics,
+        "accuracy": val_metrics["accuracy"],
+        "history": history,
+        "best_epoch": best_epoch,
+        "best_val_loss": best,
+        "config": config.to_dict(),
+        "checkpoint": str(ckpt),
+        "data": {"train": str(data_path), "val": None if val_path is None else str(val_path),
+                 "world": ds.meta.get("world"), "train_episodes": len(train_rows), "val_episodes": len(val_rows)},
+        "seed": seed,
+    }
+    _atomic_write(out / "metrics.json", lambda tmp: Path(tmp).write_text(json.dumps(result, indent=2)))
+    _plot_confusion(val_metrics, out / "confusion.png", f"GAIN {ds.meta.get('world', '')} validation")
+    return result
+
+
+def evaluate_gain(
+    checkpoint: str | os.PathLike,
+    data_path: str | os.PathLike,
+    *,
+    batch: int = 32,
+    device: str | torch.device | None = None,
+    out_dir: str | os.PathLike | None = None,
+) -> dict:
+    """Metrics of a checkpoint on every episode of a data set (hidden carried over each episode).
+
+    Returns {"accuracy", "majority_rate", "per_class", "confusion", "n",
+    "intents", "loss", "checkpoint", "data"}; with ``out_dir`` also writes
+    metrics.json and confusion.png there.  The data set's intents and obs
+    size must match the checkpoint's.
+    """
+    dev = _resolve_device(device)
+    model, info = load_gain_checkpoint(checkpoint, map_location=dev)
+    ds = load_intent_dataset(data_path)
+    if info["intents"] and ds.intents != info["intents"]:
+        raise ValueError(f"data set intents {ds.intents} differ from the checkpoint's {info['intents']}")
+    if ds.obs.shape[2] != model.config.obs_dim:
+        raise ValueError(f"data set obs_dim {ds.obs.shape[2]} differs from the checkpoint's {model.config.obs_dim}")
+    data = _Tensors(ds, dev)
+    rows = list(ds.episodes().values())
+    y, p, loss = _predict_episodes(model, data, rows, batch)
+    metrics = classification_metrics(y, p, ds.intents)
+    metrics.update(loss=loss, checkpoint=str(checkpoint), data=str(data_path))
+    if out_dir is not None:
+        o = Path(out_dir)
+        _atomic_write(o / "metrics.json", lambda tmp: Path(tmp).write_text(json.dumps(metrics, indent=2)))
+        _plot_confusion(metrics, o / "confusion.png", f"GAIN {ds.meta.get('world', '')} eval")
+    return metrics
