@@ -25,6 +25,7 @@ from __future__ import annotations
 from typing import Any
 
 import gymnasium
+import mujoco
 import numpy as np
 
 from iso_mj.config import NavigationConfig
@@ -164,6 +165,29 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
         self.reached = np.zeros(n, dtype=bool)
         self._onsets.reset()
         self._new_contacts = self._no_contacts
+        self._refresh()
+
+    def set_layout(
+        self,
+        starts: np.ndarray,
+        goals: np.ndarray,
+        obstacles: np.ndarray | None = None,
+    ) -> None:
+        """Place robots, targets and (optionally) obstacles by hand, at rest; for scripted
+        scenarios and tests. Call after reset(); obstacles not given are moved far away."""
+        n = self._n
+        starts, goals = np.asarray(starts, float).reshape(n, 2), np.asarray(goals, float).reshape(n, 2)
+        placed = np.full((self.config.n_obstacles, 2), 10.0 * self.config.arena_size)
+        if obstacles is not None:
+            obstacles = np.asarray(obstacles, float).reshape(-1, 2)
+            placed[: len(obstacles)] = obstacles
+        self.obstacle_positions, self.goals = placed, goals
+        self.data.qpos[self._qpos_adr] = starts
+        self.data.qvel[:] = 0.0
+        self.data.mocap_pos[self.world.mocap_ids["obstacle"], :2] = placed
+        self.data.mocap_pos[self.world.mocap_ids["target"], :2] = goals
+        mujoco.mj_forward(self.model, self.data)
+        self._onsets.reset()
         self._refresh()
 
     def _sample_goals(self, rng, starts, obstacles, half) -> np.ndarray:

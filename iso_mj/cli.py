@@ -1,0 +1,82 @@
+"""The `iso-mj` command."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import typer
+import yaml
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help="iso-mj: MuJoCo multi-robot benchmark.")
+console = Console()
+
+
+@app.callback()
+def _root() -> None:
+    """iso-mj: MuJoCo multi-robot benchmark (worlds, intention labels, learners, replays)."""
+
+
+def parse_overrides(pairs: list[str] | None) -> dict[str, Any]:
+    """`--set key=value` pairs as a dict; values are read as YAML (numbers, lists, bools)."""
+    out: dict[str, Any] = {}
+    for pair in pairs or []:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise typer.BadParameter(f"expected key=value, got {pair!r}", param_hint="--set")
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
+def _fail(error: Exception) -> None:
+    console.print(f"[red]error:[/red] {error}")
+    raise typer.Exit(2)
+
+
+@app.command("env")
+def env_command(
+    world: str = typer.Argument(..., help="navigation (more worlds in later versions)"),
+    agents: int = typer.Option(4, "--agents", "-n", help="Number of robots."),
+    episodes: int = typer.Option(5, "--episodes", "-e", min=1, help="Episodes to run."),
+    policy: str = typer.Option("heuristic", "--policy", "-p", help="heuristic | random"),
+    seed: int = typer.Option(0, "--seed", help="Seed of the first episode (episode k uses seed + k)."),
+    overrides: list[str] = typer.Option(None, "--set", help="Config override key=value (repeatable)."),
+) -> None:
+    """Run a scripted policy in a world and print TSR, return, collisions and env steps/s."""
+    from iso_mj.config import ConfigError
+    from iso_mj.envs import make_env
+    from iso_mj.envs.heuristics import heuristic_for, random_policy
+    from iso_mj.experiment.evaluation import run_episodes
+
+    try:
+        env = make_env(world, n_agents=agents, seed=seed, **parse_overrides(overrides))
+        if policy == "heuristic":
+            act = heuristic_for(env.world_name)
+        elif policy == "random":
+            act = random_policy
+        else:
+            raise ValueError(f"unknown policy {policy!r}; allowed: heuristic, random")
+    except (ConfigError, ValueError) as error:
+        _fail(error)
+
+    with Progress(
+        TextColumn(f"{env.name} n={agents} {policy}"), BarColumn(), MofNCompleteColumn(),
+        TextColumn("episodes"), TimeElapsedColumn(), console=console, transient=True,
+    ) as progress:
+        task = progress.add_task("episodes", total=episodes)
+        summary = run_episodes(
+            env, act, episodes, seed, on_episode=lambda i, stats: progress.advance(task)
+        )
+    table = Table(title=f"{env.name}, {agents} robots, {policy} policy, {episodes} episodes (seeds {seed}..{seed + episodes - 1})")
+    for column in ("TSR", "mean return", "collisions / episode", "mean length", "env steps/s"):
+        table.add_column(column, justify="right")
+    table.add_row(
+        f"{summary.tsr:.2f}",
+        f"{summary.mean_return:.1f}",
+        f"{summary.mean_event('collisions'):.1f}",
+        f"{sum(summary.lengths) / len(summary.lengths):.0f}",
+        f"{summary.steps_per_second:,.0f}",
+    )
+    console.print(table)

@@ -1,0 +1,131 @@
+"""Speed benchmarks, printed as ratios measured side by side in one run, on one core.
+
+    python tools/bench.py            # every section
+    python tools/bench.py env mpe    # some sections
+
+Sections:
+  env   env overhead: time per env.step / (frame_skip x time of a raw mj_step on the same
+        compiled model, replaying the same controls from the same state). Goal <= 1.3.
+  mpe   env steps/s against PettingZoo MPE's simple_spread (package mpe2) at the same N,
+        random actions, as a ratio. Goal >= 10x at N = 4 and >= 50x at N = 20.
+
+Each figure is the best of `--repeats` interleaved rounds, so that a burst of load on a
+shared machine hits both sides of a ratio alike.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("MUJOCO_GL", "disable")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from iso_mj import make_env  # noqa: E402
+
+
+def pin_to_one_core() -> None:
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+
+
+def random_action_dicts(env, count: int, seed: int) -> list[dict]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        out.append({a: env.action_space(a).sample() for a in env.possible_agents})
+        for a in env.possible_agents:
+            env.action_space(a).seed(int(rng.integers(1 << 30)))
+    return out
+
+
+def time_env_steps(env, actions: list[dict], steps: int, seed: int) -> tuple[float, np.ndarray, tuple]:
+    """Seconds per env.step over `steps` steps from reset(seed); also the controls applied."""
+    env.reset(seed=seed)
+    start_state = (env.data.qpos.copy(), env.data.qvel.copy(), env.data.mocap_pos.copy(), env.data.act.copy())
+    controls = np.empty((steps, env.model.nu))
+    elapsed = 0.0
+    for k in range(steps):
+        if len(env.agents) < env.n_agents:  # keep a full team: restart the episode, untimed
+            env.reset(seed=seed + k)
+        step_actions = {a: actions[k % len(actions)][a] for a in env.agents}
+        t0 = time.perf_counter()
+        env.step(step_actions)
+        elapsed += time.perf_counter() - t0
+        controls[k] = env.data.ctrl
+    return elapsed / steps, controls, start_state
+
+
+def time_raw_physics(env, controls: np.ndarray, start_state: tuple) -> float:
+    """Seconds per frame_skip x mj_step, replaying `controls` from the same start state."""
+    model, data = env.model, env.data
+    mujoco.mj_resetData(model, data)
+    data.qpos[:], data.qvel[:], data.mocap_pos[:], data.act[:] = start_state
+    mujoco.mj_forward(model, data)
+    t0 = time.perf_counter()
+    for ctrl in controls:
+        data.ctrl[:] = ctrl
+        mujoco.mj_step(model, data, nstep=env.frame_skip)
+    return (time.perf_counter() - t0) / len(controls)
+
+
+def bench_env_overhead(world: str, sizes: list[int], steps: int, repeats: int) -> None:
+    print(f"\n## {world}: env overhead = env.step / (frame_skip x raw mj_step), goal <= 1.3")
+    print(f"{'n':>5} {'env.step us':>12} {'raw us':>10} {'ratio':>7}")
+    for n in sizes:
+        env = make_env(world, n_agents=n, seed=0, max_steps=100_000)
+        actions = random_action_dicts(env, 256, seed=n)
+        best_env, best_raw = np.inf, np.inf
+        for r in range(repeats):
+            per_env, controls, start = time_env_steps(env, actions, steps, seed=r)
+            per_raw = time_raw_physics(env, controls, start)
+            best_env, best_raw = min(best_env, per_env), min(best_raw, per_raw)
+        print(f"{n:>5} {best_env * 1e6:>12.1f} {best_raw * 1e6:>10.1f} {best_env / best_raw:>7.2f}")
+
+
+def bench_against_mpe(sizes: list[int], steps: int, repeats: int) -> None:
+    try:
+        from mpe2 import simple_spread_v3
+    except ImportError:
+        print("\n## mpe: skipped (pip install mpe2)")
+        return
+    print("\n## navigation_v0 vs MPE simple_spread_v3 (mpe2), random actions, env steps/s; goal >= 10x at 4, >= 50x at 20")
+    print(f"{'N':>5} {'ours steps/s':>13} {'MPE steps/s':>12} {'ratio':>7}")
+    for n in sizes:
+        ours = make_env("navigation", n_agents=n, seed=0, max_steps=100_000)
+        our_actions = random_action_dicts(ours, 256, seed=n)
+        mpe = simple_spread_v3.parallel_env(N=n, max_cycles=100_000, continuous_actions=False)
+        mpe.reset(seed=0)
+        mpe_actions = [{a: mpe.action_space(a).sample() for a in mpe.agents} for _ in range(256)]
+        best_ours, best_mpe = np.inf, np.inf
+        for r in range(repeats):
+            per_ours, _, _ = time_env_steps(ours, our_actions, steps, seed=r)
+            mpe.reset(seed=r)
+            t0 = time.perf_counter()
+            mpe_steps = max(steps // 4, 50)  # MPE is slow at large N; its rate is per step anyway
+            for k in range(mpe_steps):
+                mpe.step(mpe_actions[k % len(mpe_actions)])
+            per_mpe = (time.perf_counter() - t0) / mpe_steps
+            best_ours, best_mpe = min(best_ours, per_ours), min(best_mpe, per_mpe)
+        print(f"{n:>5} {1 / best_ours:>13,.0f} {1 / best_mpe:>12,.0f} {best_mpe / best_ours:>6.1f}x")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("sections", nargs="*", default=["env", "mpe"], help="env, mpe")
+    parser.add_argument("--steps", type=int, default=2000, help="env steps per measurement")
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved rounds; the best is kept")
+    args = parser.parse_args()
+    pin_to_one_core()
+    print(f"iso-mj benchmarks, one core, mujoco {mujoco.__version__}, numpy {np.__version__}")
+    if "env" in args.sections:
+        bench_env_overhead("navigation", [4, 10, 20], args.steps, args.repeats)
+    if "mpe" in args.sections:
+        bench_against_mpe([4, 20], args.steps, args.repeats)
+
+
+if __name__ == "__main__":
+    main()
