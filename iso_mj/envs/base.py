@@ -187,7 +187,8 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
     # ------------------------------------------------------------------ validation
 
     def _validate_actions(self, actions: Mapping[str, Any]) -> np.ndarray:
-        """One array of actions for all n robots, or ValueError before anything moves."""
+        """One array of actions for all n robots (zeros for those out of play), or ValueError
+        before anything moves."""
         if not isinstance(actions, Mapping):
             raise ValueError(f"{self.name}: actions must be a dict agent -> action, got {type(actions).__name__}")
         agents = self.agents
@@ -212,7 +213,9 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
             raise ValueError(
                 f"{self.name}: action for agent {bad!r} is {actions[bad]!r}, which is not in its action space {space}"
             )
-        full = np.zeros((self._n, *space.shape), dtype=np.float64)
+        if len(agents) == self._n:
+            return values
+        full = np.zeros((self._n, *space.shape), dtype=values.dtype)
         full[self._live] = values
         return full
 
@@ -223,7 +226,8 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
             return (
                 values.dtype.kind in "iu"
                 and values.shape == (n_live,)
-                and bool(((values >= space.start) & (values < space.start + space.n)).all())
+                and space.start <= values.min()
+                and values.max() < space.start + space.n
             )
         return (
             values.dtype.kind in "fiu"

@@ -271,15 +271,17 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
         return obs
 
     def _infos(self) -> list[dict[str, Any]]:
-        nearest = self._dist.min(axis=1) if self._n > 1 else np.full(1, np.inf)
+        nearest = (self._dist.min(axis=1) if self._n > 1 else np.full(1, np.inf)).tolist()
+        reached, collisions = self.reached.tolist(), self._new_contacts.tolist()
+        positions, velocities, goals = self.positions, self.velocities, self.goals
         return [
             {
-                "position": self.positions[i],
-                "velocity": self.velocities[i],
-                "goal": self.goals[i],
-                "nearest_distance": float(nearest[i]),
-                "reached": bool(self.reached[i]),
-                "collisions": int(self._new_contacts[i]),
+                "position": positions[i],
+                "velocity": velocities[i],
+                "goal": goals[i],
+                "nearest_distance": nearest[i],
+                "reached": reached[i],
+                "collisions": collisions[i],
             }
             for i in range(self._n)
         ]
