@@ -1,0 +1,566 @@
+"""Defense intention labels: DTW windows, Ward clustering, clusters named by rules.
+
+Paper section 3.2.4 (2): trajectories are cut into windows of Tw = 20 steps,
+pairwise distances are Dynamic Time Warping distances, windows are grouped by
+hierarchical agglomerative clustering with Ward linkage, and each cluster's
+centroid is labelled. The paper labelled centroids by hand; here
+``name_windows`` applies fixed rules to the centroid instead, so that labels
+are reproducible.
+
+Pipeline:
+
+1. ``defense_features`` turns each defender's state into a per-step feature
+   vector (``FEATURE_NAMES``): distance to the nearest alive intruder, the
+   defender's own speed toward it (approach speed), distance to the base
+   centre, speed, and a support flag (another defender, closer to the same
+   intruder and engaging it, is within support_radius).
+2. ``sliding_windows`` cuts (T, n, F) features into one window of the last
+   Tw steps per step; the first Tw - 1 steps are padded by repeating the first
+   frame, so every step has a label and online equals batch.
+3. ``DefenseClusterLabeller.fit`` z-scores the features, computes the DTW
+   distance matrix with a library (dtaidistance's C code, or tslearn), runs
+   ``scipy.cluster.hierarchy.linkage(squareform(D), method="ward")`` and cuts
+   the tree into n_clusters. Each cluster's centroid is its DTW medoid (the
+   member with the least summed DTW distance to the others): an average of
+   windows under DTW needs barycentre averaging, while the medoid is a real
+   window, so the naming rules read physically consistent numbers.
+4. ``predict`` gives a new window the name of its nearest centroid by DTW.
+
+Ward on DTW distances: scipy's Ward uses the Lance-Williams update, which is
+exact only for Euclidean distances. DTW is not Euclidean (not even a metric:
+the triangle inequality can fail), so here Ward is a heuristic "merge the pair
+that least increases within-cluster spread" criterion, the dendrogram may have
+inversions, and cluster heights are not variances. We keep it because the
+paper does and because it gives compact, even-sized clusters in practice; the
+labels come from the nearest-medoid rule and the naming rules, not from the
+heights.
+
+DTW here is dtaidistance's: the square root of the sum, along the best warping
+path, of squared Euclidean distances between frames (tslearn's cdist_dtw is
+the same quantity). The paper writes the sum without the root; the root is
+monotone, so nearest centroids are the same, and it keeps distances on a
+Euclidean-like scale for Ward.
+
+Naming rules on a window's mean features, in precedence order:
+
+    Hold      slow (speed < hold_speed) within base_radius + hold_margin of the base
+    Support   support flag set on at least support_fraction of the window
+    Intercept approach speed toward the nearest intruder > approach_speed
+    Retreat   approach speed < -approach_speed (moving away from it)
+    Patrol    otherwise
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+from scipy.cluster.hierarchy import fcluster, linkage
+from scipy.spatial.distance import squareform
+
+from iso_mj.intent.checks import CheckResult, summarise_checks
+from iso_mj.intent.rules import NO_LABEL
+
+DEFENSE_INTENTS: tuple[str, ...] = ("Intercept", "Patrol", "Support", "Retreat", "Hold")
+INTERCEPT, PATROL, SUPPORT, RETREAT, HOLD = range(5)
+
+FEATURE_NAMES: tuple[str, ...] = (
+    "intruder_distance",
+    "approach_speed",
+    "base_distance",
+    "speed",
+    "support",
+)
+F_DIST, F_APPROACH, F_BASE, F_SPEED, F_SUPPORT = range(5)
+
+FORMAT_VERSION = 1
+"""Version of the saved labeller file; bump it when its content changes."""
+_KIND = "iso_mj.intent.DefenseClusterLabeller"
+_TINY = 1e-9
+
+
+class LabellerFileError(ValueError):
+    """A saved labeller file that cannot be read: garbled, wrong kind or version."""
+
+
+@dataclass(frozen=True)
+class DefenseParams:
+    """Parameters of the defense labeller. Tw = 20 is the paper's; the naming
+    thresholds are ours (the paper named clusters by hand)."""
+
+    window: int = 20
+    """Tw: steps per window."""
+    n_clusters: int = 5
+    """Clusters cut from the Ward tree; several may get the same name."""
+    approach_speed: float = 0.3
+    """Intercept above this mean speed toward the nearest intruder, Retreat
+    below minus this (m/s)."""
+    hold_speed: float = 0.2
+    """Hold needs a mean speed below this (m/s) ..."""
+    base_radius: float = 3.0
+    """... and a mean distance to the base centre within base_radius + hold_margin (m)."""
+    hold_margin: float = 1.0
+    support_radius: float = 3.0
+    """Support: another defender engaging the same intruder, and closer to it,
+    within this distance (m) ..."""
+    support_fraction: float = 0.5
+    """... on at least this share of the window's steps."""
+    no_intruder_distance: float = 50.0
+    """Intruder distance reported when no intruder is alive (m)."""
+    max_fit_windows: int = 2000
+    """fit subsamples to this many windows (the distance matrix is N^2)."""
+    seed: int = 0
+    """Seed of that subsampling."""
+    backend: str = "auto"
+    """DTW library: "dtaidistance", "tslearn", or "auto" (dtaidistance if installed)."""
+
+    def __post_init__(self) -> None:
+        if self.window < 1 or self.n_clusters < 1 or self.max_fit_windows < 2:
+            raise ValueError("window and n_clusters must be >= 1, max_fit_windows >= 2")
+        if self.backend not in ("auto", "dtaidistance", "tslearn"):
+            raise ValueError(f"unknown DTW backend {self.backend!r}")
+
+
+@dataclass(frozen=True)
+class DefenseTrajectory:
+    """Whole defense trajectories over T steps.
+
+    def_pos, def_vel: (T, n, 2) defender positions and velocities.
+    int_pos: (T, m, 2) intruder positions; int_alive: (T, m) bool or None.
+    base: (2,) base centre.
+    def_alive: (T, n) bool or None (all alive).
+    """
+
+    def_pos: np.ndarray
+    def_vel: np.ndarray
+    int_pos: np.ndarray
+    int_alive: np.ndarray | None = None
+    base: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(2))
+    def_alive: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        dp = np.asarray(self.def_pos, dtype=float)
+        if dp.ndim != 3 or dp.shape[-1] != 2:
+            raise ValueError(f"def_pos must be (T, n, 2), got {dp.shape}")
+        dv = np.asarray(self.def_vel, dtype=float)
+        if dv.shape != dp.shape:
+            raise ValueError(f"def_vel has shape {dv.shape}, expected {dp.shape}")
+        ip = np.asarray(self.int_pos, dtype=float)
+        if ip.ndim != 3 or ip.shape[0] != dp.shape[0] or ip.shape[-1] != 2:
+            raise ValueError(f"int_pos must be (T, m, 2), got {ip.shape}")
+        ia = np.ones(ip.shape[:2], bool) if self.int_alive is None else np.asarray(self.int_alive, bool)
+        da = np.ones(dp.shape[:2], bool) if self.def_alive is None else np.asarray(self.def_alive, bool)
+        if ia.shape != ip.shape[:2] or da.shape != dp.shape[:2]:
+            raise ValueError("int_alive must be (T, m) and def_alive (T, n)")
+        object.__setattr__(self, "def_pos", dp)
+        object.__setattr__(self, "def_vel", dv)
+        object.__setattr__(self, "int_pos", ip)
+        object.__setattr__(self, "int_alive", ia)
+        object.__setattr__(self, "def_alive", da)
+        object.__setattr__(self, "base", np.asarray(self.base, dtype=float).reshape(2))
+
+
+# ---------------------------------------------------------------------------
+# Features and windows
+# ---------------------------------------------------------------------------
+
+
+def defense_features(
+    def_pos: np.ndarray,
+    def_vel: np.ndarray,
+    int_pos: np.ndarray,
+    int_alive: np.ndarray,
+    base: np.ndarray,
+    params: DefenseParams = DefenseParams(),
+    def_alive: np.ndarray | None = None,
+) -> np.ndarray:
+    """Per-step defender features (FEATURE_NAMES) for any leading shape L.
+
+    def_pos, def_vel: (*L, n, 2); int_pos: (*L, m, 2); int_alive: (*L, m);
+    base: (2,); def_alive: (*L, n) or None. Returns (*L, n, 5).
+    """
+    p = params
+    def_alive = np.ones(def_pos.shape[:-1], bool) if def_alive is None else def_alive
+    to_int = int_pos[..., None, :, :] - def_pos[..., :, None, :]  # (*L, n, m, 2)
+    dist = np.linalg.norm(to_int, axis=-1)
+    dist = np.where(int_alive[..., None, :], dist, np.inf)
+    m = int_pos.shape[-2]
+    if m:
+        k = np.argmin(dist, axis=-1)  # nearest alive intruder
+        d = np.take_along_axis(dist, k[..., None], axis=-1)[..., 0]
+    else:
+        k = np.zeros(def_pos.shape[:-1], dtype=np.int64)
+        d = np.full(def_pos.shape[:-1], np.inf)
+    any_int = np.isfinite(d)
+    u = np.take_along_axis(to_int, k[..., None, None], axis=-2)[..., 0, :] if m else np.zeros_like(def_pos)
+    u = u / np.maximum(np.where(any_int, d, 1.0), _TINY)[..., None]
+    approach = np.where(any_int, np.einsum("...d,...d->...", def_vel, u), 0.0)
+    d = np.where(any_int, d, p.no_intruder_distance)
+
+    base_dist = np.linalg.norm(def_pos - base, axis=-1)
+    speed = np.linalg.norm(def_vel, axis=-1)
+
+    # Support: a teammate on the same intruder, closer to it, engaging it, nearby.
+    n = def_pos.shape[-2]
+    pair = np.linalg.norm(def_pos[..., :, None, :] - def_pos[..., None, :, :], axis=-1)
+    lead = (
+        (k[..., :, None] == k[..., None, :])
+        & (d[..., None, :] < d[..., :, None])
+        & (approach[..., None, :] > p.approach_speed)
+        & (pair < p.support_radius)
+        & def_alive[..., None, :]
+        & ~np.eye(n, dtype=bool)
+    )
+    support = (lead.any(axis=-1) & any_int[...]).astype(float)
+    return np.stack([d, approach, base_dist, speed, support], axis=-1)
+
+
+def trajectory_features(traj: DefenseTrajectory, params: DefenseParams = DefenseParams()) -> np.ndarray:
+    """Features of a whole trajectory, (T, n, 5)."""
+    return defense_features(
+        traj.def_pos, traj.def_vel, traj.int_pos, traj.int_alive, traj.base, params, traj.def_alive
+    )
+
+
+def sliding_windows(features: np.ndarray, window: int) -> np.ndarray:
+    """(T, n, F) -> (T, n, window, F): the window ending at each step, the
+    first window - 1 steps padded with the first frame. A read-only view."""
+    pad = np.repeat(features[:1], window - 1, axis=0)
+    full = np.concatenate([pad, features], axis=0)
+    view = sliding_window_view(full, window, axis=0)  # (T, n, F, window)
+    return np.swapaxes(view, -1, -2)
+
+
+# ---------------------------------------------------------------------------
+# Naming rules
+# ---------------------------------------------------------------------------
+
+
+def name_windows(windows: np.ndarray, params: DefenseParams = DefenseParams()) -> np.ndarray:
+    """Intent of each window from its mean features: (..., Tw, 5) -> (...) int64.
+
+    Used on cluster centroids by fit, and on every window by auto_check_defense.
+    """
+    p = params
+    mean = np.asarray(windows, dtype=float).mean(axis=-2)
+    label = np.full(mean.shape[:-1], PATROL, dtype=np.int64)
+    label[mean[..., F_APPROACH] < -p.approach_speed] = RETREAT
+    label[mean[..., F_APPROACH] > p.approach_speed] = INTERCEPT
+    label[mean[..., F_SUPPORT] >= p.support_fraction] = SUPPORT
+    hold = (mean[..., F_SPEED] < p.hold_speed) & (mean[..., F_BASE] <= p.base_radius + p.hold_margin)
+    label[hold] = HOLD
+    return label
+
+
+# ---------------------------------------------------------------------------
+# DTW by library
+# ---------------------------------------------------------------------------
+
+
+def _backend(name: str) -> str:
+    if name != "auto":
+        return name
+    try:
+        import dtaidistance  # noqa: F401
+    except ImportError:
+        return "tslearn"
+    return "dtaidistance"
+
+
+def dtw_distances(a: np.ndarray, b: np.ndarray | None = None, backend: str = "auto") -> np.ndarray:
+    """DTW distances between windows: a (N, Tw, F), b (M, Tw, F) or None -> (N, M)
+    (or the symmetric (N, N) with b = None)."""
+    a = np.ascontiguousarray(a, dtype=np.double)
+    backend = _backend(backend)
+    if backend == "tslearn":
+        # Imported only here: tslearn's first import compiles numba code (seconds).
+        from tslearn.metrics import cdist_dtw
+
+        return cdist_dtw(a) if b is None else cdist_dtw(a, np.asarray(b, dtype=np.double))
+    from dtaidistance import dtw_ndim
+
+    if b is None:
+        d = dtw_ndim.distance_matrix_fast(a)
+        np.fill_diagonal(d, 0.0)
+        return d
+    b = np.ascontiguousarray(b, dtype=np.double)
+    n = a.shape[0]
+    both = np.concatenate([a, b], axis=0)
+    # Only the a-by-b block is computed.
+    d = dtw_ndim.distance_matrix_fast(both, block=((0, n), (n, n + b.shape[0])))
+    return d[:n, n:]
+
+
+# ---------------------------------------------------------------------------
+# The labeller
+# ---------------------------------------------------------------------------
+
+
+class DefenseClusterLabeller:
+    """DTW + Ward clustering of defender windows, clusters named by rules.
+
+    After ``fit``: ``centroids`` (k, Tw, 5) raw-feature medoid windows,
+    ``names`` (k,) indices into DEFENSE_INTENTS, ``mean``/``std`` (5,) the
+    feature scaling used for DTW, ``fit_clusters_`` the cluster of each fitted
+    window.
+    """
+
+    def __init__(self, params: DefenseParams = DefenseParams()) -> None:
+        self.params = params
+        self.centroids: np.ndarray | None = None
+        self.names: np.ndarray | None = None
+        self.mean: np.ndarray | None = None
+        self.std: np.ndarray | None = None
+        self.fit_clusters_: np.ndarray | None = None
+        self.fit_index_: np.ndarray | None = None
+
+    @property
+    def fitted(self) -> bool:
+        return self.centroids is not None
+
+    def _scale(self, windows: np.ndarray) -> np.ndarray:
+        return (windows - self.mean) / self.std
+
+    def _check_windows(self, windows: np.ndarray) -> np.ndarray:
+        windows = np.asarray(windows, dtype=float)
+        if windows.ndim != 3 or windows.shape[1:] != (self.params.window, len(FEATURE_NAMES)):
+            raise ValueError(
+                f"windows must be (N, {self.params.window}, {len(FEATURE_NAMES)}), got {windows.shape}"
+            )
+        return windows
+
+    def fit(self, windows: np.ndarray) -> DefenseClusterLabeller:
+        """Cluster windows (N, Tw, 5) and name the clusters. Returns self."""
+        p = self.params
+        windows = self._check_windows(windows)
+        if len(windows) < 2:
+            raise ValueError("fit needs at least 2 windows")
+        index = np.arange(len(windows))
+        if len(windows) > p.max_fit_windows:
+            rng = np.random.default_rng(p.seed)
+            index = np.sort(rng.choice(len(windows), p.max_fit_windows, replace=False))
+        sample = windows[index]
+        self.mean = sample.mean(axis=(0, 1))
+        # A constant feature (e.g. no support anywhere) must not divide by zero.
+        self.std = np.maximum(sample.std(axis=(0, 1)), 1e-6)
+        dist = dtw_distances(self._scale(sample), backend=p.backend)
+        tree = linkage(squareform(dist, checks=False), method="ward")
+        k = min(p.n_clusters, len(sample))
+        clusters = fcluster(tree, t=k, criterion="maxclust") - 1
+        ids = np.unique(clusters)
+        medoids = []
+        for c in ids:
+            members = np.flatnonzero(clusters == c)
+            within = dist[np.ix_(members, members)].sum(axis=1)
+            medoids.append(members[np.argmin(within)])
+        # Renumber clusters 0..k-1 in the order of `ids`.
+        remap = np.full(clusters.max() + 1, -1)
+        remap[ids] = np.arange(len(ids))
+        self.fit_clusters_ = remap[clusters]
+        self.fit_index_ = index
+        self.centroids = sample[np.asarray(medoids)].copy()
+        self.names = name_windows(self.centroids, p)
+        return self
+
+    def predict_cluster(self, windows: np.ndarray) -> np.ndarray:
+        """Nearest centroid by DTW of each window (N, Tw, 5) -> (N,) cluster index."""
+        if not self.fitted:
+            raise RuntimeError("DefenseClusterLabeller is not fitted")
+        windows = self._check_windows(windows)
+        if len(windows) == 0:
+            return np.zeros(0, dtype=np.int64)
+        d = dtw_distances(self._scale(windows), self._scale(self.centroids), self.params.backend)
+        return np.argmin(d, axis=1).astype(np.int64)
+
+    def predict(self, windows: np.ndarray) -> np.ndarray:
+        """Intent of each window (N, Tw, 5) -> (N,) int64 indices into DEFENSE_INTENTS."""
+        return self.names[self.predict_cluster(windows)]
+
+    def label_features(self, features: np.ndarray, alive: np.ndarray | None = None) -> np.ndarray:
+        """Batch labels from per-step features (T, n, 5) -> (T, n) int64, NO_LABEL if dead."""
+        T, n = features.shape[:2]
+        wins = sliding_windows(features, self.params.window).reshape(T * n, self.params.window, -1)
+        labels = self.predict(wins).reshape(T, n)
+        if alive is not None:
+            labels = np.where(alive, labels, NO_LABEL)
+        return labels
+
+    def label_trajectory(self, traj: DefenseTrajectory) -> np.ndarray:
+        """Batch labels of a whole trajectory, (T, n) int64."""
+        return self.label_features(trajectory_features(traj, self.params), traj.def_alive)
+
+    # -- persistence -------------------------------------------------------
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the fitted labeller to `path` (npz), atomically: a temporary
+        file in the same folder, flushed to disk, then renamed over `path`, so
+        a crash leaves either the old file or the new one, never half of one."""
+        if not self.fitted:
+            raise RuntimeError("DefenseClusterLabeller is not fitted")
+        path = Path(path)
+        arrays = {
+            "kind": np.array(_KIND),
+            "format_version": np.array(FORMAT_VERSION, dtype=np.int64),
+            "intents": np.array(DEFENSE_INTENTS),
+            "feature_names": np.array(FEATURE_NAMES),
+            "params_json": np.array(json.dumps(dataclasses.asdict(self.params), sort_keys=True)),
+            "centroids": self.centroids,
+            "names": self.names.astype(np.int64),
+            "mean": self.mean,
+            "std": self.std,
+        }
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, **arrays)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+            raise
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> DefenseClusterLabeller:
+        """Read a labeller written by ``save``; LabellerFileError if the file is
+        garbled, of another kind, or of another format version."""
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                data = {key: z[key] for key in z.files}
+        except FileNotFoundError:
+            raise
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as e:
+            raise LabellerFileError(f"{path}: not a readable labeller file ({e})") from e
+        if not isinstance(data, dict) or "kind" not in data or str(data["kind"]) != _KIND:
+            raise LabellerFileError(f"{path}: not a {_KIND} file")
+        version = int(data.get("format_version", -1))
+        if version != FORMAT_VERSION:
+            raise LabellerFileError(
+                f"{path}: labeller format version {version}, this code reads version "
+                f"{FORMAT_VERSION}; refit the labeller"
+            )
+        missing = {"intents", "feature_names", "params_json", "centroids", "names", "mean", "std"} - set(data)
+        if missing:
+            raise LabellerFileError(f"{path}: missing fields {sorted(missing)}")
+        if tuple(data["intents"].tolist()) != DEFENSE_INTENTS:
+            raise LabellerFileError(f"{path}: intents {data['intents'].tolist()} != {list(DEFENSE_INTENTS)}")
+        if tuple(data["feature_names"].tolist()) != FEATURE_NAMES:
+            raise LabellerFileError(f"{path}: features {data['feature_names'].tolist()} != {list(FEATURE_NAMES)}")
+        try:
+            params = DefenseParams(**json.loads(str(data["params_json"])))
+        except (TypeError, ValueError) as e:
+            raise LabellerFileError(f"{path}: bad parameters ({e})") from e
+        centroids = np.asarray(data["centroids"], dtype=float)
+        names = np.asarray(data["names"], dtype=np.int64)
+        k = len(centroids)
+        if (
+            centroids.shape[1:] != (params.window, len(FEATURE_NAMES))
+            or names.shape != (k,)
+            or names.min(initial=0) < 0
+            or names.max(initial=0) >= len(DEFENSE_INTENTS)
+            or data["mean"].shape != (len(FEATURE_NAMES),)
+            or data["std"].shape != (len(FEATURE_NAMES),)
+        ):
+            raise LabellerFileError(f"{path}: inconsistent array shapes")
+        out = cls(params)
+        out.centroids = centroids
+        out.names = names
+        out.mean = np.asarray(data["mean"], dtype=float)
+        out.std = np.asarray(data["std"], dtype=float)
+        return out
+
+
+# ---------------------------------------------------------------------------
+# Online
+# ---------------------------------------------------------------------------
+
+
+class DefenseOnlineLabeller:
+    """Online defense labels: a ring buffer of the last Tw feature frames per
+    defender, each step's windows matched to the fitted centroids by DTW.
+    Equal to ``DefenseClusterLabeller.label_trajectory`` on the same data."""
+
+    def __init__(
+        self,
+        labeller: DefenseClusterLabeller,
+        n_agents: int,
+        base: tuple[float, float] | np.ndarray = (0.0, 0.0),
+    ) -> None:
+        if not labeller.fitted:
+            raise ValueError("the labeller must be fitted (or loaded) first")
+        self.labeller = labeller
+        self.params = labeller.params
+        self.n_agents = n_agents
+        self.base = np.array(base, dtype=float).reshape(2)
+        self._buf = np.zeros((self.params.window, n_agents, len(FEATURE_NAMES)))
+        self._t = 0
+        self._all_alive = np.ones(n_agents, dtype=bool)
+
+    def reset(self) -> None:
+        """Forget the window (call at env.reset)."""
+        self._t = 0
+
+    def step(
+        self,
+        def_pos: np.ndarray,
+        def_vel: np.ndarray,
+        int_pos: np.ndarray,
+        int_alive: np.ndarray | None = None,
+        def_alive: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Labels of this step.
+
+        def_pos, def_vel: (n, 2); int_pos: (m, 2); int_alive: (m,) or None;
+        def_alive: (n,) or None. Returns (n,) int64 into DEFENSE_INTENTS, NO_LABEL if dead.
+        """
+        if int_alive is None:
+            int_alive = np.ones(len(int_pos), dtype=bool)
+        alive = self._all_alive if def_alive is None else np.asarray(def_alive, dtype=bool)
+        frame = defense_features(
+            np.asarray(def_pos, float), np.asarray(def_vel, float), np.asarray(int_pos, float),
+            np.asarray(int_alive, bool), self.base, self.params, alive,
+        )
+        w = self.params.window
+        if self._t == 0:
+            self._buf[:] = frame  # same edge padding as sliding_windows
+        else:
+            self._buf[self._t % w] = frame
+        self._t += 1
+        # Chronological order: oldest slot first.
+        order = (np.arange(w) + self._t) % w
+        windows = np.swapaxes(self._buf[order], 0, 1)  # (n, Tw, F)
+        labels = self.labeller.predict(windows)
+        return np.where(alive, labels, NO_LABEL)
+
+
+def auto_check_defense(
+    features: np.ndarray,
+    labels: np.ndarray,
+    params: DefenseParams = DefenseParams(),
+    alive: np.ndarray | None = None,
+) -> CheckResult:
+    """Re-test defense labels (T, n) by applying the naming rules to each
+    label's own window (features (T, n, 5)), not to its cluster's centroid:
+    the label passes when the window itself shows the behaviour it names.
+    Steps before the first full window are not checked."""
+    features = np.asarray(features, dtype=float)
+    labels = np.asarray(labels)
+    T, n = features.shape[:2]
+    if labels.shape != (T, n):
+        raise ValueError(f"labels have shape {labels.shape}, expected {(T, n)}")
+    own = name_windows(sliding_windows(features, params.window), params)
+    checked = np.zeros((T, n), dtype=bool)
+    checked[params.window - 1 :] = True
+    if alive is not None:
+        checked &= np.asarray(alive, dtype=bool)
+    return summarise_checks(labels, own == labels, checked, DEFENSE_INTENTS)
