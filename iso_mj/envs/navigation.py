@@ -96,7 +96,8 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
         self.obstacle_radii = np.linspace(low, high, cfg.n_obstacles) if cfg.n_obstacles else np.empty(0)
         add_mocap_markers(arena, "obstacle", list(self.obstacle_radii), height=1.0)
         add_mocap_markers(
-            arena, "target", [cfg.target_radius] * n, height=0.02, rgba=(0.2, 0.9, 0.3, 0.5), collides=False
+            arena, "target", [cfg.target_radius] * n, height=0.02, rgba=(0.2, 0.9, 0.3, 0.8), collides=False,
+            mesh="zone_ring.stl",
         )
         world = compile_world(arena, names, cfg.frame_skip, mocap_prefixes=("obstacle", "target"))
         world.model.opt.timestep = cfg.timestep

@@ -85,24 +85,36 @@ def add_mocap_markers(
     height: float = 0.5,
     rgba: tuple[float, float, float, float] = (0.45, 0.35, 0.3, 1.0),
     collides: bool = True,
+    mesh: str | None = None,
 ) -> list[str]:
     """Add mocap bodies `<prefix>_<i>` each with one geom, moved at reset through `data.mocap_pos`.
 
     Colliding markers are obstacles (contact bit 2); the others are visual only (targets,
     zones), with contype = conaffinity = 0 so they cost the collision pass nothing.
+    `mesh` names a file in `assets/meshes/` (e.g. "zone_ring.stl", unit radius) used for
+    visual markers instead of a primitive, scaled to each marker's size.
     """
     names = []
     for i, size in enumerate(sizes):
         name = f"{prefix}_{i}"
         body = arena.worldbody.add("body", name=name, mocap="true", pos=[0.0, 0.0, height / 2.0])
-        geom_size = [size, height / 2.0] if geom_type == "cylinder" else [size]
         bits = (2, 1) if collides else (0, 0)
-        body.add(
-            "geom", name=name, type=geom_type, size=geom_size, rgba=list(rgba),
-            contype=bits[0], conaffinity=bits[1], group=1 if collides else 2,
-        )
+        common = dict(name=name, rgba=list(rgba), contype=bits[0], conaffinity=bits[1], group=1 if collides else 2)
+        if mesh is not None:
+            body.add("geom", type="mesh", mesh=mesh_asset(arena, mesh, scale=size), **common)
+        else:
+            geom_size = [size, height / 2.0] if geom_type == "cylinder" else [size]
+            body.add("geom", type=geom_type, size=geom_size, **common)
         names.append(name)
     return names
+
+
+def mesh_asset(arena: mjcf.RootElement, file: str, scale: float = 1.0) -> str:
+    """The name of a mesh asset for `assets/meshes/<file>` at `scale`, added once per scale."""
+    name = f"{file.rsplit('.', 1)[0]}_{scale:g}".replace(".", "_")
+    if arena.find("mesh", name) is None:
+        arena.asset.add("mesh", name=name, file=str(asset_path(f"meshes/{file}")), scale=[scale, scale, 1.0])
+    return name
 
 
 # --------------------------------------------------------------------------- the compiled world
