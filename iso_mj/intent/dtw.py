@@ -275,6 +275,12 @@ def _backend(name: str) -> str:
     return "dtaidistance"
 
 
+# Below this many pairs dtaidistance runs single-threaded: OpenMP start-up
+# costs more than it saves on a step's few dozen pairs, and under CPU
+# contention it made an online step 10x slower in our measurements.
+_PARALLEL_PAIRS = 5000
+
+
 def dtw_distances(a: np.ndarray, b: np.ndarray | None = None, backend: str = "auto") -> np.ndarray:
     """DTW distances between windows: a (N, Tw, F), b (M, Tw, F) or None -> (N, M)
     (or the symmetric (N, N) with b = None)."""
@@ -288,14 +294,15 @@ def dtw_distances(a: np.ndarray, b: np.ndarray | None = None, backend: str = "au
     from dtaidistance import dtw_ndim
 
     if b is None:
-        d = dtw_ndim.distance_matrix_fast(a)
+        pairs = len(a) * (len(a) - 1) // 2
+        d = dtw_ndim.distance_matrix_fast(a, parallel=pairs > _PARALLEL_PAIRS)
         np.fill_diagonal(d, 0.0)
         return d
     b = np.ascontiguousarray(b, dtype=np.double)
-    n = a.shape[0]
+    n, m = a.shape[0], b.shape[0]
     both = np.concatenate([a, b], axis=0)
     # Only the a-by-b block is computed.
-    d = dtw_ndim.distance_matrix_fast(both, block=((0, n), (n, n + b.shape[0])))
+    d = dtw_ndim.distance_matrix_fast(both, block=((0, n), (n, n + m)), parallel=n * m > _PARALLEL_PAIRS)
     return d[:n, n:]
 
 

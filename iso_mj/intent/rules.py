@@ -306,6 +306,12 @@ def label_navigation(
 # ---------------------------------------------------------------------------
 
 
+def _complex(xy: np.ndarray) -> np.ndarray:
+    """(..., 2) float array -> (...) complex x + iy."""
+    xy = np.ascontiguousarray(xy, dtype=np.float64)
+    return xy.view(np.complex128)[..., 0]
+
+
 def _as_complex(xy: np.ndarray) -> np.ndarray:
     """(n, 2) float array -> (n,) complex x + iy, a view when the layout allows."""
     if not (isinstance(xy, np.ndarray) and xy.dtype == np.float64 and xy.flags.c_contiguous):
@@ -425,16 +431,17 @@ def _collection_core(
 
     Stateless, so one vectorised body serves both the batch and online APIs.
     """
-    speed = np.linalg.norm(vel, axis=-1)
+    # Planar vectors as complex numbers x + iy (see NavigationLabeller).
+    z = _complex(pos)  # (*L, n)
+    v = _complex(vel)
+    speed = np.abs(v)
     fast = speed >= p.move_speed
-    direction = vel / np.maximum(speed, _TINY)[..., None]
+    direction = v / np.maximum(speed, _TINY)
     if heading is None:
-        direction = np.where(fast[..., None], direction, 0.0)
+        direction = np.where(fast, direction, 0.0)
     else:
-        facing = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
-        direction = np.where(fast[..., None], direction, facing)
+        direction = np.where(fast, direction, np.exp(1j * heading))
 
-    undelivered = ~delivered  # (*L, R)
     R = delivered.shape[-1]
     carrying = grip >= 0
     if R:
@@ -444,26 +451,27 @@ def _collection_core(
 
     # Target of a robot that does not carry: the nearest undelivered resource
     # it heads to, or the one it is at.
-    to_res = res_pos[..., None, :, :] - pos[..., :, None, :]  # (*L, n, R, 2)
-    dist = np.linalg.norm(to_res, axis=-1)  # (*L, n, R)
-    cos = np.einsum("...nrd,...nd->...nr", to_res, direction) / np.maximum(dist, _TINY)
-    cand = undelivered[..., None, :] & ((cos > p.cos_target) | (dist < p.reach))
+    to_res = _complex(res_pos)[..., None, :] - z[..., :, None]  # (*L, n, R)
+    dist = np.abs(to_res)
+    # cos > c  <=>  Re(d conj(u)) > c |d| for a unit u (and never for u = 0).
+    heads_to = (to_res * direction.conj()[..., None]).real > p.cos_target * dist
+    cand = ~delivered[..., None, :] & (heads_to | (dist < p.reach))
     masked = np.where(cand, dist, np.inf)
     if R:
         nearest = np.argmin(masked, axis=-1)
-        has_target = np.isfinite(np.min(masked, axis=-1))
+        has_target = cand.any(axis=-1)
     else:
         nearest = np.zeros(grip.shape, dtype=np.int64)
         has_target = np.zeros(grip.shape, dtype=bool)
     target = np.where(carrying, grip, np.where(has_target & alive, nearest, -1))
 
     # Cooperate: another alive robot within d_coop with the same target.
-    n = pos.shape[-2]
-    diff = pos[..., :, None, :] - pos[..., None, :, :]
-    d2 = np.einsum("...ijd,...ijd->...ij", diff, diff)
-    d2[..., np.arange(n), np.arange(n)] = np.inf
-    same = (target[..., :, None] == target[..., None, :]) & (target[..., :, None] >= 0)
-    coop = (same & (d2 < p.d_coop**2) & alive[..., None, :]).any(axis=-1)
+    n = z.shape[-1]
+    close = np.abs(z[..., :, None] - z[..., None, :]) < p.d_coop
+    close &= ~np.eye(n, dtype=bool)
+    close &= alive[..., None, :]
+    close &= target[..., :, None] == target[..., None, :]
+    coop = close.any(axis=-1) & (target >= 0)
 
     label = np.full(grip.shape, EXPLORE, dtype=np.int64)
     label[target >= 0] = COLLECT
