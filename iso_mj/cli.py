@@ -40,24 +40,19 @@ def env_command(
     world: str = typer.Argument(..., help="navigation (more worlds in later versions)"),
     agents: int = typer.Option(4, "--agents", "-n", help="Number of robots."),
     episodes: int = typer.Option(5, "--episodes", "-e", min=1, help="Episodes to run."),
-    policy: str = typer.Option("heuristic", "--policy", "-p", help="heuristic | random"),
+    policy: str = typer.Option("heuristic", "--policy", "-p", help="heuristic | random | checkpoint path"),
     seed: int = typer.Option(0, "--seed", help="Seed of the first episode (episode k uses seed + k)."),
     overrides: list[str] = typer.Option(None, "--set", help="Config override key=value (repeatable)."),
 ) -> None:
     """Run a scripted policy in a world and print TSR, return, collisions and env steps/s."""
     from iso_mj.config import ConfigError
     from iso_mj.envs import make_env
-    from iso_mj.envs.heuristics import heuristic_for, random_policy
     from iso_mj.experiment.evaluation import run_episodes
+    from iso_mj.experiment.policies import resolve_policy
 
     try:
         env = make_env(world, n_agents=agents, seed=seed, **parse_overrides(overrides))
-        if policy == "heuristic":
-            act = heuristic_for(env.world_name)
-        elif policy == "random":
-            act = random_policy
-        else:
-            raise ValueError(f"unknown policy {policy!r}; allowed: heuristic, random")
+        act = resolve_policy(policy, env)
     except (ConfigError, ValueError) as error:
         _fail(error)
 
@@ -80,3 +75,42 @@ def env_command(
         f"{summary.steps_per_second:,.0f}",
     )
     console.print(table)
+
+
+# --------------------------------------------------------------------------- labels
+
+labels_app = typer.Typer(no_args_is_help=True, help="Intention-labelled data sets (paper 3.2.4, Table 2).")
+app.add_typer(labels_app, name="labels")
+
+
+@labels_app.command("collect")
+def labels_collect(
+    scenario: str = typer.Option(..., "--scenario", "-s", help="World name, e.g. navigation."),
+    agents: int = typer.Option(4, "--agents", "-n", help="Number of robots."),
+    episodes: int = typer.Option(10, "--episodes", "-e", min=1, help="Episodes to record."),
+    policy: str = typer.Option("heuristic", "--policy", "-p", help="heuristic | random | checkpoint path"),
+    seed: int = typer.Option(0, "--seed", help="Seed of the first episode (episode k uses seed + k)."),
+    out: str = typer.Option(..., "--out", "-o", help="Output .npz file (written atomically)."),
+    overrides: list[str] = typer.Option(None, "--set", help="Config override key=value (repeatable)."),
+) -> None:
+    """Run a policy and write a labelled data set (obs, state, actions, labels, episode ids)."""
+    from iso_mj.config import ConfigError
+    from iso_mj.envs import make_env
+    from iso_mj.experiment.policies import resolve_policy
+    from iso_mj.intent.dataset import DatasetError, check_writable, collect_dataset, save_dataset
+
+    try:
+        check_writable(out)
+        env = make_env(scenario, n_agents=agents, seed=seed, **parse_overrides(overrides))
+        act = resolve_policy(policy, env)
+        with Progress(
+            TextColumn(f"collect {env.name} n={agents} {policy}"), BarColumn(), MofNCompleteColumn(),
+            TextColumn("episodes"), TimeElapsedColumn(), console=console, transient=True,
+        ) as progress:
+            task = progress.add_task("episodes", total=episodes)
+            dataset = collect_dataset(env, act, episodes, seed, policy, on_episode=lambda i: progress.advance(task))
+        path = save_dataset(dataset, out)
+    except (ConfigError, DatasetError, ValueError, OSError) as error:
+        _fail(error)
+    labelled = int((dataset.labels >= 0).sum())
+    console.print(f"wrote {path}: {len(dataset)} steps, {labelled} labels, {episodes} episodes of {env.name}")

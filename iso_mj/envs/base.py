@@ -102,6 +102,22 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
         """Per-robot info dicts (all n robots; the base keeps the live ones)."""
         return [{} for _ in range(self._n)]
 
+    def _label_intents(self) -> np.ndarray | None:
+        """(n,) online intention labels (indices into `intents`, -1 for none) of this instant.
+
+        Called exactly once per reset and once per step, after the physics, so a labeller
+        with history sees every frame; the base puts the labels in infos[agent]["intent"].
+        """
+        return None
+
+    def _infos_with_intents(self) -> list[dict[str, Any]]:
+        infos = self._infos()
+        labels = self._label_intents() if self.config.intent_labels else None
+        if labels is not None:
+            for info, label in zip(infos, labels.tolist()):
+                info["intent"] = label
+        return infos
+
     def state(self) -> np.ndarray:
         raise NotImplementedError
 
@@ -137,7 +153,7 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
         self.step_count = 0
         self.episode_stats = {"return": 0.0, "success": 0.0, "failure": 0.0}
         obs = self._observations()
-        infos = self._infos()
+        infos = self._infos_with_intents()
         return dict(zip(self.agents, obs)), dict(zip(self.agents, infos))
 
     def step(self, actions: Mapping[str, Any]):
@@ -164,7 +180,7 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
         stats["failure"] = float(outcome.failure)
 
         obs = self._observations()[live_idx]
-        infos = self._infos()
+        infos = self._infos_with_intents()
         if not all_live:
             infos = [infos[i] for i in live_idx]
         terminated_list = terminated.tolist()

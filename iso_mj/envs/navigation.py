@@ -30,6 +30,7 @@ import numpy as np
 
 from iso_mj.config import NavigationConfig
 from iso_mj.envs.base import MujocoParallelEnv, StepOutcome
+from iso_mj.intent.rules import NAVIGATION_INTENTS, NavigationLabeller
 from iso_mj.sim import (
     KIND_ROBOT,
     KIND_STATIC,
@@ -83,7 +84,7 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
 
     world_name = "navigation"
     version = 0
-    intents = ("Navigate", "Avoid", "Wait", "Replan")
+    intents = NAVIGATION_INTENTS
 
     # ------------------------------------------------------------------ build
 
@@ -122,6 +123,7 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
         self._self_distance = np.diag(np.full(n, np.inf))
         self._rows = np.arange(n)[:, None]
         self._layout = ObservationLayout.of(cfg)  # a robot is never its own neighbour
+        self._labeller = NavigationLabeller(n)
         # Contacts that count as collisions: with robots, walls and obstacles.
         self._collides = np.isin(world.geom_kind, (KIND_ROBOT, KIND_STATIC))
         self._onsets = ContactOnsets(world, self._collides)
@@ -166,6 +168,7 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
         self.reached = np.zeros(n, dtype=bool)
         self._onsets.reset()
         self._new_contacts = self._no_contacts
+        self._labeller.reset()
         self._refresh()
 
     def set_layout(
@@ -286,6 +289,10 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
             }
             for i in range(self._n)
         ]
+
+    def _label_intents(self) -> np.ndarray:
+        # The paper's rules (iso_mj.intent.rules): Navigate, Avoid, Wait, Replan.
+        return self._labeller.step(self.positions, self.velocities, self.goals, self._live)
 
     def state(self) -> np.ndarray:
         half, vmax = self.config.arena_size / 2.0, self.config.max_speed

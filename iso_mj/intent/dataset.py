@@ -1,0 +1,200 @@
+"""Labelled data sets of intentions: collected from an env, saved atomically as one .npz.
+
+Layout of the file (S = steps recorded, n = robots, every array indexed by step first):
+
+| key | shape | what |
+|---|---|---|
+| obs | (S, n, d_obs) float32 | observations before the step's action (zeros out of play) |
+| state | (S, d_state) float32 | env.state() at the same instant |
+| actions | (S, n, ...) | the actions taken (zeros out of play) |
+| labels | (S, n) int64 | infos[agent]["intent"], index into meta["intents"]; -1 out of play or unlabelled |
+| alive | (S, n) bool | robot in play |
+| episode | (S,) int64 | episode id |
+| step | (S,) int64 | step within the episode |
+| positions | (S, n, 2) float32 | infos[agent]["position"] |
+| info_<key> | (S, n, ...) | every other numeric per-robot info (velocity, goal, ...) |
+| meta | JSON string | world, env id, intents, n_agents, obs_dim, policy, seeds, format version |
+
+Pure numpy: the env is duck-typed (a PettingZoo ParallelEnv with `state()` and `intents`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+DATASET_VERSION = 1
+REQUIRED = ("obs", "state", "actions", "labels", "alive", "episode", "step", "positions", "meta")
+
+
+class DatasetError(ValueError):
+    """A data set file is missing, unreadable, of another version, or incomplete."""
+
+
+@dataclass
+class LabelledDataset:
+    obs: np.ndarray
+    state: np.ndarray
+    actions: np.ndarray
+    labels: np.ndarray
+    alive: np.ndarray
+    episode: np.ndarray
+    step: np.ndarray
+    positions: np.ndarray
+    infos: dict[str, np.ndarray] = field(default_factory=dict)
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def intents(self) -> list[str]:
+        return list(self.meta["intents"])
+
+    def __len__(self) -> int:
+        return len(self.step)
+
+
+def collect_dataset(
+    env: Any,
+    policy: Callable[[Any], dict],
+    episodes: int,
+    seed: int,
+    policy_name: str = "",
+    on_episode: Callable[[int], None] | None = None,
+) -> LabelledDataset:
+    """Run `episodes` episodes (seeds seed, seed + 1, ...) and record every step."""
+    agents = list(env.possible_agents)
+    n = len(agents)
+    obs_dim = env.observation_space(agents[0]).shape
+    act_shape = env.action_space(agents[0]).shape or ()
+    rows: dict[str, list] = {k: [] for k in ("obs", "state", "actions", "labels", "alive", "episode", "step", "positions")}
+    info_rows: dict[str, list] = {}
+    for ep in range(episodes):
+        obs, infos = env.reset(seed=seed + ep)
+        for i, agent in enumerate(agents):
+            env.action_space(agent).seed(seed + ep * 7919 + i)
+        t = 0
+        while env.agents:
+            alive = np.array([a in obs for a in agents])
+            o = np.zeros((n, *obs_dim), dtype=np.float32)
+            labels = np.full(n, -1, dtype=np.int64)
+            positions = np.zeros((n, 2), dtype=np.float32)
+            for i, agent in enumerate(agents):
+                if alive[i]:
+                    o[i] = obs[agent]
+                    labels[i] = int(infos[agent].get("intent", -1))
+                    positions[i] = np.asarray(infos[agent]["position"])[:2]
+            _append_infos(info_rows, infos, agents, alive, len(rows["step"]))
+            actions = policy(env)
+            a = np.zeros((n, *act_shape), dtype=np.asarray(next(iter(actions.values()))).dtype)
+            for i, agent in enumerate(agents):
+                if agent in actions:
+                    a[i] = actions[agent]
+            rows["obs"].append(o)
+            rows["state"].append(np.asarray(env.state(), dtype=np.float32))
+            rows["actions"].append(a)
+            rows["labels"].append(labels)
+            rows["alive"].append(alive)
+            rows["episode"].append(ep)
+            rows["step"].append(t)
+            rows["positions"].append(positions)
+            obs, _, _, _, infos = env.step(actions)
+            t += 1
+        if on_episode is not None:
+            on_episode(ep)
+    arrays = {k: np.asarray(v) for k, v in rows.items()}
+    meta = {
+        "version": DATASET_VERSION,
+        "world": getattr(env, "world_name", type(env).__name__),
+        "env": getattr(env, "name", ""),
+        "intents": list(getattr(env, "intents", ())),
+        "n_agents": n,
+        "obs_dim": int(np.prod(obs_dim)),
+        "policy": policy_name,
+        "seeds": [seed, seed + episodes - 1],
+        "episodes": episodes,
+    }
+    return LabelledDataset(**arrays, infos={k: np.asarray(v) for k, v in info_rows.items()}, meta=meta)
+
+
+def _append_infos(info_rows: dict[str, list], infos: dict, agents: list[str], alive: np.ndarray, row: int) -> None:
+    """Stack numeric per-robot infos (not labels or positions, kept apart) into fixed arrays."""
+    live_infos = [infos[a] for a, on in zip(agents, alive) if on]
+    if not live_infos:
+        return
+    for key, value in live_infos[0].items():
+        if key in ("intent", "position"):
+            continue
+        value = np.asarray(value)
+        if value.dtype.kind not in "biuf":
+            continue
+        if key not in info_rows:
+            if row:  # a key that appears late cannot be aligned; skip it
+                continue
+            info_rows[key] = []
+        frame = np.zeros((len(agents), *value.shape), dtype=np.float32 if value.dtype.kind == "f" else value.dtype)
+        for i, agent in enumerate(agents):
+            if alive[i]:
+                frame[i] = infos[agent][key]
+        info_rows[key].append(frame)
+
+
+def check_writable(path: str | os.PathLike[str]) -> Path:
+    """`path` as a Path if a file can be created there; else DatasetError saying why.
+
+    Called before a long collection, so that a bad --out fails at once."""
+    path = Path(path)
+    if path.is_dir():
+        raise DatasetError(f"cannot write {path}: it is a folder; give a file name such as {path / 'labels.npz'}")
+    if not path.parent.is_dir():
+        raise DatasetError(f"cannot write {path}: folder {path.parent} does not exist")
+    if not os.access(path.parent, os.W_OK):
+        raise DatasetError(f"cannot write {path}: no write permission in {path.parent}")
+    return path
+
+
+def save_dataset(dataset: LabelledDataset, path: str | os.PathLike[str]) -> Path:
+    """Write `dataset` to `path` (.npz) atomically: a temporary file in the same folder,
+    flushed to disk, then renamed over `path`. A crash leaves the old file or none."""
+    path = check_writable(path)
+    arrays = {
+        "obs": dataset.obs, "state": dataset.state, "actions": dataset.actions, "labels": dataset.labels,
+        "alive": dataset.alive, "episode": dataset.episode, "step": dataset.step, "positions": dataset.positions,
+        **{f"info_{k}": v for k, v in dataset.infos.items()},
+        "meta": np.array(json.dumps(dataset.meta)),
+    }
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez_compressed(f, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_dataset(path: str | os.PathLike[str]) -> LabelledDataset:
+    """Read a data set written by `save_dataset`, checking its keys and version."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"no data set at {path}")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except Exception as error:  # zipfile/np errors: the message names the file
+        raise DatasetError(f"{path} is not a readable iso-mj data set (.npz): {error}") from None
+    missing = [k for k in REQUIRED if k not in arrays]
+    if missing:
+        raise DatasetError(f"{path} lacks {missing}; expected keys {list(REQUIRED)}")
+    meta = json.loads(str(arrays.pop("meta")))
+    if meta.get("version") != DATASET_VERSION:
+        raise DatasetError(f"{path} has data set version {meta.get('version')}; this iso-mj reads version {DATASET_VERSION}")
+    infos = {k[len("info_"):]: arrays.pop(k) for k in list(arrays) if k.startswith("info_")}
+    return LabelledDataset(**{k: arrays[k] for k in REQUIRED if k != "meta"}, infos=infos, meta=meta)
