@@ -191,6 +191,21 @@ def test_sparse_with_covering_radius_equals_dense():
         torch.testing.assert_close(p1.grad, p2.grad, msg=n1)
 
 
+def test_chunked_edge_ops_gradcheck(monkeypatch):
+    """The chunked message/edge-score autograd functions have correct gradients, across chunks."""
+    import iso_mj.models.gain as G
+
+    monkeypatch.setattr(G, "_EDGE_CHUNK_FLOATS", 7)  # many chunks
+    torch.manual_seed(0)
+    M, K, dk, E = 6, 2, 3, 20
+    src, dst = torch.randint(0, M, (E,)), torch.randint(0, M, (E,))
+    alpha = torch.rand(E, K, dtype=torch.float64, requires_grad=True)
+    z = torch.randn(M, K, dk, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda a, z: G._EdgeAggregate.apply(a, z, src, dst), (alpha, z))
+    u, v, a = (torch.randn(*s, dtype=torch.float64, requires_grad=True) for s in ((M, 4), (M, 4), (4,)))
+    assert torch.autograd.gradcheck(lambda u, v, a: G._EdgeScore.apply(u, v, a, src, dst), (u, v, a))
+
+
 def test_knn_edges_respects_k_radius_and_mask():
     pos = torch.tensor([[[0.0, 0], [1, 0], [3, 0], [10, 0], [0.5, 0]]])
     mask = torch.tensor([[True, True, True, True, False]])

@@ -328,6 +328,71 @@ def _scatter_softmax(logits: Tensor, dst: Tensor, n_nodes: int) -> Tensor:
     return ex / denom[dst]
 
 
+# Edge ops run over chunks of edges so that no temporary holds more than ~2M
+# floats: E x H gathers at N = 1000 are hundreds of MB, and (besides memory)
+# allocations that large are served by fresh mmaps whose page faults dominate
+# the run time.  Only O(E K) and O(M H) tensors are kept for backward.
+_EDGE_CHUNK_FLOATS = 1 << 21
+
+
+def _chunks(n_edges: int, width: int):
+    step = max(1, _EDGE_CHUNK_FLOATS // max(1, width))
+    for e0 in range(0, n_edges, step):
+        yield slice(e0, min(n_edges, e0 + step))
+
+
+class _EdgeAggregate(torch.autograd.Function):
+    """out[i] = sum_{e: dst[e] = i} alpha[e, k] * z[src[e], k]; alpha (E, K), z (M, K, dk)."""
+
+    @staticmethod
+    def forward(ctx, alpha: Tensor, z: Tensor, src: Tensor, dst: Tensor) -> Tensor:
+        out = torch.zeros_like(z)
+        for c in _chunks(src.numel(), z.shape[1] * z.shape[2]):
+            out.index_add_(0, dst[c], alpha[c, :, None] * z[src[c]])
+        ctx.save_for_backward(alpha, z, src, dst)
+        return out
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad_out: Tensor):
+        alpha, z, src, dst = ctx.saved_tensors
+        grad_alpha = torch.empty_like(alpha) if ctx.needs_input_grad[0] else None
+        grad_z = torch.zeros_like(z) if ctx.needs_input_grad[1] else None
+        for c in _chunks(src.numel(), z.shape[1] * z.shape[2]):
+            go = grad_out[dst[c]]  # (c, K, dk)
+            if grad_alpha is not None:
+                grad_alpha[c] = (go * z[src[c]]).sum(-1)
+            if grad_z is not None:
+                grad_z.index_add_(0, src[c], alpha[c, :, None] * go)
+        return grad_alpha, grad_z, None, None
+
+
+class _EdgeScore(torch.autograd.Function):
+    """e[e] = a . tanh(u[dst[e]] + v[src[e]]); u, v (M, D), a (D,) -> (E,)."""
+
+    @staticmethod
+    def forward(ctx, u: Tensor, v: Tensor, a: Tensor, src: Tensor, dst: Tensor) -> Tensor:
+        e = u.new_empty(src.numel())
+        for c in _chunks(src.numel(), u.shape[1]):
+            e[c] = torch.tanh(u[dst[c]] + v[src[c]]) @ a
+        ctx.save_for_backward(u, v, a, src, dst)
+        return e
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad_e: Tensor):
+        u, v, a, src, dst = ctx.saved_tensors
+        gu, gv, ga = torch.zeros_like(u), torch.zeros_like(v), torch.zeros_like(a)
+        for c in _chunks(src.numel(), u.shape[1]):
+            t = torch.tanh(u[dst[c]] + v[src[c]])  # recomputed, not stored
+            ge = grad_e[c, None]
+            ga += (ge * t).sum(0)
+            g = ge * a * (1 - t * t)
+            gu.index_add_(0, dst[c], g)
+            gv.index_add_(0, src[c], g)
+        return gu, gv, ga, None, None
+
+
 class MultiHeadGraphAttention(nn.Module):
     """K-head GAT messages (paper eq. in 3.2.2), dense or over an edge list.
 
@@ -369,7 +434,7 @@ class MultiHeadGraphAttention(nn.Module):
         if bias is not None:
             logits = logits + bias[:, None]
         alpha = _scatter_softmax(logits, dst, M)
-        out = z.new_zeros(M, self.heads, self.dk).index_add_(0, dst, alpha[..., None] * z[src])
+        out = _EdgeAggregate.apply(alpha, z, src, dst)
         return out.reshape(M, -1), alpha
 
 
@@ -388,7 +453,7 @@ class EdgeScorer(nn.Module):
 
     def edges(self, h: Tensor, dst: Tensor, src: Tensor) -> Tensor:
         """(M, D) flattened nodes -> (E,) scores of the listed edges."""
-        return self.a(torch.tanh(self.W_dst(h)[dst] + self.W_src(h)[src])).squeeze(-1)
+        return _EdgeScore.apply(self.W_dst(h), self.W_src(h), self.a.weight[0], src, dst)
 
 
 class GAINLayer(nn.Module):
