@@ -114,3 +114,64 @@ def labels_collect(
         _fail(error)
     labelled = int((dataset.labels >= 0).sum())
     console.print(f"wrote {path}: {len(dataset)} steps, {labelled} labels, {episodes} episodes of {env.name}")
+
+
+# --------------------------------------------------------------------------- gain
+
+gain_app = typer.Typer(no_args_is_help=True, help="GAIN, the intention network, trained alone on labelled data.")
+app.add_typer(gain_app, name="gain")
+
+
+def _print_intent_metrics(title: str, metrics: dict) -> None:
+    table = Table(title=title)
+    for column in ("intent", "precision", "recall", "support"):
+        table.add_column(column, justify="right")
+    for name, row in metrics["per_class"].items():
+        table.add_row(name, f"{row['precision']:.3f}", f"{row['recall']:.3f}", str(row["support"]))
+    console.print(table)
+    console.print(f"accuracy {metrics['accuracy']:.3f} (majority-class rate {metrics['majority_rate']:.3f}, n = {metrics['n']})")
+
+
+@gain_app.command("train")
+def gain_train(
+    data: str = typer.Option(..., "--data", help="Labelled data set (.npz from `iso-mj labels collect`)."),
+    out: str = typer.Option(..., "--out", "-o", help="Output folder: gain.pt, metrics.json, confusion.png."),
+    val: str = typer.Option(None, "--val", help="Validation data set; default: a share of the episodes."),
+    epochs: int = typer.Option(50, "--epochs", min=1),
+    batch: int = typer.Option(32, "--batch", min=1),
+    lr: float = typer.Option(5e-4, "--lr", min=0.0),
+    patience: int = typer.Option(5, "--patience", min=1, help="Epochs without a better validation loss before stopping."),
+    seed: int = typer.Option(0, "--seed"),
+    hidden: int = typer.Option(128, "--hidden", min=1),
+    heads: int = typer.Option(4, "--heads", min=1),
+    layers: int = typer.Option(3, "--layers", min=1),
+    attention: str = typer.Option("dense", "--attention", help="dense | sparse | hierarchical | mlp"),
+) -> None:
+    """Train GAIN on a labelled data set with early stopping; print held-out metrics."""
+    from iso_mj.models.gain import GAINConfig
+    from iso_mj.models.gain_training import train_gain
+
+    try:
+        config = GAINConfig(hidden=hidden, heads=heads, layers=layers, attention=attention)
+        metrics = train_gain(data, out, config, val, epochs=epochs, batch=batch, lr=lr, patience=patience, seed=seed)
+    except (ValueError, OSError) as error:
+        _fail(error)
+    held_out = val if val else f"a held-out share of the episodes of {data}"
+    _print_intent_metrics(f"GAIN on {held_out} (best epoch {metrics['best_epoch']})", metrics["val"])
+    console.print(f"checkpoint {metrics['checkpoint']}; metrics in {out}/metrics.json, confusion matrix {out}/confusion.png")
+
+
+@gain_app.command("eval")
+def gain_eval(
+    checkpoint: str = typer.Option(..., "--checkpoint", help="gain.pt written by `iso-mj gain train`."),
+    data: str = typer.Option(..., "--data", help="Labelled data set to evaluate on."),
+    out: str = typer.Option(None, "--out", "-o", help="Also write metrics.json and confusion.png here."),
+) -> None:
+    """Accuracy, per-class precision/recall and the confusion matrix of a GAIN checkpoint."""
+    from iso_mj.models.gain_training import evaluate_gain
+
+    try:
+        metrics = evaluate_gain(checkpoint, data, out_dir=out)
+    except (ValueError, OSError) as error:
+        _fail(error)
+    _print_intent_metrics(f"GAIN {checkpoint} on {data}", metrics)
