@@ -104,13 +104,15 @@ def load_intent_dataset(path: str | os.PathLike) -> IntentDataset:
     if not path.is_file():
         raise FileNotFoundError(f"intention data set not found: {path}")
     try:
-        z = np.load(path, allow_pickle=False)
-        arrays = {k: z[k] for k in z.files}
-    except Exception as exc:  # zipfile / pickle / format errors
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in (*_KEYS, "meta") if k not in z.files]
+            if missing:
+                raise ValueError(f"{path}: missing keys {missing} (has {sorted(z.files)})")
+            arrays = {k: z[k] for k in (*_KEYS, "meta")}  # other keys (state, actions, infos) are not needed
+    except ValueError:
+        raise
+    except Exception as exc:  # zipfile / format errors
         raise ValueError(f"{path}: not a readable .npz data set ({type(exc).__name__}: {exc})") from exc
-    missing = [k for k in (*_KEYS, "meta") if k not in arrays]
-    if missing:
-        raise ValueError(f"{path}: missing keys {missing} (has {sorted(arrays)})")
     for k, (kind, ndim) in _KEYS.items():
         a = arrays[k]
         if not np.issubdtype(a.dtype, kind) or a.ndim != ndim:
