@@ -116,6 +116,64 @@ def labels_collect(
     console.print(f"wrote {path}: {len(dataset)} steps, {labelled} labels, {episodes} episodes of {env.name}")
 
 
+
+def _fmt_share(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3f}"
+
+
+@labels_app.command("stats")
+def labels_stats(
+    file: str = typer.Argument(..., help="Labelled data set (.npz from `iso-mj labels collect`)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the table as JSON instead."),
+    max_windows: int = typer.Option(1500, "--max-windows", min=2, help="Windows clustered for the navigation agreement (DTW is N^2)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of that subsample."),
+) -> None:
+    """The paper's Table 2 for a data set: labels, class distribution, auto-check pass rate, agreement."""
+    import json
+
+    from iso_mj.intent.dataset import DatasetError, load_dataset
+    from iso_mj.intent.quality import dataset_quality
+
+    try:
+        q = dataset_quality(load_dataset(file), max_windows=max_windows, seed=seed)
+    except (DatasetError, ValueError, OSError) as error:
+        _fail(error)
+    if as_json:
+        typer.echo(json.dumps(q, indent=2))
+        return
+    check, agreement = q["auto_check"], q["agreement"]
+    table = Table(title=f"{file}: {q['env'] or q['world']}, {q['n_agents']} robots, {q['policy'] or '?'} policy, "
+                        f"{q['episodes']} episodes, {q['steps']} steps")
+    for column in ("intent", "labels", "share", "auto-check pass", "checked"):
+        table.add_column(column, justify="right")
+    for name, row in q["class_distribution"].items():
+        per = check["per_intent"][name] if check["available"] else None
+        table.add_row(
+            name, str(row["count"]), _fmt_share(row["share"]),
+            _fmt_share(per["pass_rate"]) if per else "-", str(per["n_checked"]) if per else "-",
+        )
+    table.add_section()
+    table.add_row(
+        "total", str(q["total_labels"]), "1.000" if q["total_labels"] else "-",
+        _fmt_share(check["pass_rate"]) if check["available"] else "n/a",
+        str(check["n_checked"]) if check["available"] else "-",
+    )
+    console.print(table)
+    if not check["available"]:
+        console.print(f"auto-check: n/a ({check['reason']})")
+    if agreement["available"]:
+        console.print(
+            f"agreement {_fmt_share(agreement['agreement'])}, Cohen's kappa {_fmt_share(agreement['kappa'])} "
+            f"(n = {agreement['n']}): {agreement['labeller_a']} vs {agreement['labeller_b']}"
+        )
+        if agreement.get("mapping"):
+            console.print("cluster mapping: " + ", ".join(f"{c} -> {v}" for c, v in agreement["mapping"].items()))
+    else:
+        console.print(f"agreement: n/a ({agreement['reason']})")
+    if q["unlabelled_in_play"]:
+        console.print(f"{q['unlabelled_in_play']} robot-steps in play carry no label")
+
+
 # --------------------------------------------------------------------------- gain
 
 gain_app = typer.Typer(no_args_is_help=True, help="GAIN, the intention network, trained alone on labelled data.")
