@@ -66,7 +66,7 @@ def test_bad_paths_and_files_are_clear_errors(dataset, tmp_path):
         load_dataset(garbage)
     partial = tmp_path / "partial.npz"
     np.savez(partial, obs=np.zeros(3))
-    with pytest.raises(DatasetError, match="lacks"):
+    with pytest.raises(DatasetError, match="missing keys"):
         load_dataset(partial)
 
 

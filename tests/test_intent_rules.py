@@ -11,7 +11,6 @@ from iso_mj.intent import (
     NAVIGATION_INTENTS,
     NO_LABEL,
     CollectionLabeller,
-    CollectionParams,
     CollectionTrajectory,
     NavigationLabeller,
     NavigationParams,
@@ -328,7 +327,6 @@ def test_auto_check_navigation_hand_cases():
 
 def one_step_collection(pos, vel, grip, res_pos, delivered=None, heading=None, alive=None):
     pos = np.asarray(pos, float)[None]
-    n = pos.shape[1]
     res_pos = np.asarray(res_pos, float)
     R = len(res_pos)
     delivered = np.zeros((1, R), bool) if delivered is None else np.asarray(delivered, bool)[None]

@@ -250,7 +250,7 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
 
     def _observations(self) -> np.ndarray:
         # Few, whole-block numpy operations: at small n the cost is per call, not per element.
-        cfg, n, L = self.config, self._n, self._layout
+        n, L = self._n, self._layout
         obs = np.zeros((n, L.dim), dtype=np.float32)
         obs[:, 0:2] = self.positions
         obs[:, 2:4] = self.velocities

@@ -30,7 +30,17 @@ from typing import Any, Callable
 import numpy as np
 
 DATASET_VERSION = 1
-REQUIRED = ("obs", "state", "actions", "labels", "alive", "episode", "step", "positions", "meta")
+# What every labelled data set holds (dtype kind, ndim); state and actions are optional,
+# so that hand-made or synthetic intention data sets load too.
+CORE = {
+    "obs": (np.floating, 3),
+    "labels": (np.integer, 2),
+    "alive": (np.bool_, 2),
+    "episode": (np.integer, 1),
+    "step": (np.integer, 1),
+    "positions": (np.floating, 3),
+}
+OPTIONAL = ("state", "actions")
 
 
 class DatasetError(ValueError):
@@ -39,16 +49,19 @@ class DatasetError(ValueError):
 
 @dataclass
 class LabelledDataset:
+    """The arrays of the table above; `state` and `actions` may be None."""
+
     obs: np.ndarray
-    state: np.ndarray
-    actions: np.ndarray
     labels: np.ndarray
     alive: np.ndarray
     episode: np.ndarray
     step: np.ndarray
     positions: np.ndarray
+    state: np.ndarray | None = None
+    actions: np.ndarray | None = None
     infos: dict[str, np.ndarray] = field(default_factory=dict)
     meta: dict[str, Any] = field(default_factory=dict)
+    path: str = ""
 
     @property
     def intents(self) -> list[str]:
@@ -56,6 +69,12 @@ class LabelledDataset:
 
     def __len__(self) -> int:
         return len(self.step)
+
+    def episodes(self) -> dict[int, np.ndarray]:
+        """Episode id -> its row indices, sorted by step."""
+        order = np.lexsort((self.step, self.episode))
+        cuts = np.flatnonzero(np.diff(self.episode[order])) + 1
+        return {int(self.episode[rows[0]]): rows for rows in np.split(order, cuts) if len(rows)}
 
 
 def collect_dataset(
@@ -161,12 +180,9 @@ def save_dataset(dataset: LabelledDataset, path: str | os.PathLike[str]) -> Path
     """Write `dataset` to `path` (.npz) atomically: a temporary file in the same folder,
     flushed to disk, then renamed over `path`. A crash leaves the old file or none."""
     path = check_writable(path)
-    arrays = {
-        "obs": dataset.obs, "state": dataset.state, "actions": dataset.actions, "labels": dataset.labels,
-        "alive": dataset.alive, "episode": dataset.episode, "step": dataset.step, "positions": dataset.positions,
-        **{f"info_{k}": v for k, v in dataset.infos.items()},
-        "meta": np.array(json.dumps(dataset.meta)),
-    }
+    arrays = {key: getattr(dataset, key) for key in (*CORE, *OPTIONAL) if getattr(dataset, key) is not None}
+    arrays.update({f"info_{k}": v for k, v in dataset.infos.items()})
+    arrays["meta"] = np.array(json.dumps(dataset.meta))
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
@@ -181,7 +197,10 @@ def save_dataset(dataset: LabelledDataset, path: str | os.PathLike[str]) -> Path
 
 
 def load_dataset(path: str | os.PathLike[str]) -> LabelledDataset:
-    """Read a data set written by `save_dataset`, checking its keys and version."""
+    """Read and check a data set written by `save_dataset` (or by hand in the same layout).
+
+    Raises DatasetError naming the file and what is wrong: missing keys, a wrong dtype
+    or shape, labels outside the intents, another format version."""
     path = Path(path)
     if not path.is_file():
         raise DatasetError(f"no data set at {path}")
@@ -190,11 +209,41 @@ def load_dataset(path: str | os.PathLike[str]) -> LabelledDataset:
             arrays = {k: z[k] for k in z.files}
     except Exception as error:  # zipfile/np errors: the message names the file
         raise DatasetError(f"{path} is not a readable iso-mj data set (.npz): {error}") from None
-    missing = [k for k in REQUIRED if k not in arrays]
+    missing = [k for k in (*CORE, "meta") if k not in arrays]
     if missing:
-        raise DatasetError(f"{path} lacks {missing}; expected keys {list(REQUIRED)}")
-    meta = json.loads(str(arrays.pop("meta")))
-    if meta.get("version") != DATASET_VERSION:
+        raise DatasetError(f"{path}: missing keys {missing} (has {sorted(arrays)})")
+    try:
+        meta = json.loads(str(arrays.pop("meta")))
+    except json.JSONDecodeError as error:
+        raise DatasetError(f"{path}: meta is not a JSON string: {error}") from None
+    if not isinstance(meta, dict) or not isinstance(meta.get("intents"), list) or not meta["intents"]:
+        raise DatasetError(f"{path}: meta must be a JSON object with a non-empty 'intents' list")
+    if meta.get("version", DATASET_VERSION) != DATASET_VERSION:
         raise DatasetError(f"{path} has data set version {meta.get('version')}; this iso-mj reads version {DATASET_VERSION}")
+    for key, (kind, ndim) in CORE.items():
+        a = arrays[key]
+        if not np.issubdtype(a.dtype, kind) or a.ndim != ndim:
+            raise DatasetError(f"{path}: {key} must be {kind.__name__} with {ndim} dims, got {a.dtype} {a.shape}")
+    S, n, _ = arrays["obs"].shape
+    if S == 0:
+        raise DatasetError(f"{path}: empty data set")
+    for key, shape in {"labels": (S, n), "alive": (S, n), "episode": (S,), "step": (S,), "positions": (S, n, 2)}.items():
+        if arrays[key].shape != shape:
+            raise DatasetError(f"{path}: {key} has shape {arrays[key].shape}, expected {shape} (obs is {arrays['obs'].shape})")
+    labels, n_intents = arrays["labels"], len(meta["intents"])
+    if labels.min() < -1 or labels.max() >= n_intents:
+        raise DatasetError(f"{path}: labels must be in [-1, {n_intents - 1}] for {n_intents} intents, got [{labels.min()}, {labels.max()}]")
     infos = {k[len("info_"):]: arrays.pop(k) for k in list(arrays) if k.startswith("info_")}
-    return LabelledDataset(**{k: arrays[k] for k in REQUIRED if k != "meta"}, infos=infos, meta=meta)
+    return LabelledDataset(
+        obs=arrays["obs"].astype(np.float32, copy=False),
+        labels=labels.astype(np.int64, copy=False),
+        alive=arrays["alive"],
+        episode=arrays["episode"].astype(np.int64, copy=False),
+        step=arrays["step"].astype(np.int64, copy=False),
+        positions=arrays["positions"].astype(np.float32, copy=False),
+        state=arrays.get("state"),
+        actions=arrays.get("actions"),
+        infos=infos,
+        meta=meta,
+        path=str(path),
+    )

@@ -30,14 +30,15 @@ import json
 import os
 import random
 import tempfile
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 import torch
 
-from iso_mj.models.gain import GAIN, GAINConfig, intention_loss
+from iso_mj.intent.dataset import LabelledDataset, load_dataset
+from iso_mj.models.gain import GAIN, GAINConfig
 
 __all__ = [
     "CHECKPOINT_FORMAT",
@@ -54,96 +55,15 @@ __all__ = [
 
 CHECKPOINT_FORMAT = "iso-mj/gain"
 CHECKPOINT_VERSION = 1
-_KEYS = {
-    "obs": (np.floating, 3),
-    "labels": (np.integer, 2),
-    "alive": (np.bool_, 2),
-    "episode": (np.integer, 1),
-    "step": (np.integer, 1),
-    "positions": (np.floating, 3),
-}
-
-
 # ---------------------------------------------------------------------------
 # Data
 # ---------------------------------------------------------------------------
 
 
-@dataclass
-class IntentDataset:
-    """A loaded, validated labelled data set (arrays as in the module docstring)."""
-
-    obs: np.ndarray
-    labels: np.ndarray
-    alive: np.ndarray
-    episode: np.ndarray
-    step: np.ndarray
-    positions: np.ndarray
-    meta: dict
-    path: str = ""
-
-    @property
-    def intents(self) -> list[str]:
-        return list(self.meta["intents"])
-
-    def episodes(self) -> dict[int, np.ndarray]:
-        """Episode id -> row indices sorted by step."""
-        out: dict[int, np.ndarray] = {}
-        order = np.lexsort((self.step, self.episode))
-        ep_sorted = self.episode[order]
-        cuts = np.flatnonzero(np.diff(ep_sorted)) + 1
-        for rows in np.split(order, cuts):
-            if len(rows):
-                out[int(self.episode[rows[0]])] = rows
-        return out
-
-
-def load_intent_dataset(path: str | os.PathLike) -> IntentDataset:
-    """Load and check an intention data set; ValueError with the reason if malformed."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"intention data set not found: {path}")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            missing = [k for k in (*_KEYS, "meta") if k not in z.files]
-            if missing:
-                raise ValueError(f"{path}: missing keys {missing} (has {sorted(z.files)})")
-            arrays = {k: z[k] for k in (*_KEYS, "meta")}  # other keys (state, actions, infos) are not needed
-    except ValueError:
-        raise
-    except Exception as exc:  # zipfile / format errors
-        raise ValueError(f"{path}: not a readable .npz data set ({type(exc).__name__}: {exc})") from exc
-    for k, (kind, ndim) in _KEYS.items():
-        a = arrays[k]
-        if not np.issubdtype(a.dtype, kind) or a.ndim != ndim:
-            raise ValueError(f"{path}: {k} must be {kind.__name__} with {ndim} dims, got {a.dtype} {a.shape}")
-    try:
-        meta = json.loads(str(arrays["meta"]))
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: meta is not a JSON string: {exc}") from exc
-    if not isinstance(meta, dict) or not isinstance(meta.get("intents"), list) or not meta["intents"]:
-        raise ValueError(f"{path}: meta must be a JSON object with a non-empty 'intents' list")
-    S, N, d = arrays["obs"].shape
-    shapes = {"labels": (S, N), "alive": (S, N), "episode": (S,), "step": (S,), "positions": (S, N, 2)}
-    for k, shp in shapes.items():
-        if arrays[k].shape != shp:
-            raise ValueError(f"{path}: {k} has shape {arrays[k].shape}, expected {shp} (obs is {(S, N, d)})")
-    C = len(meta["intents"])
-    lab = arrays["labels"]
-    if lab.size and (lab.min() < -1 or lab.max() >= C):
-        raise ValueError(f"{path}: labels must be in [-1, {C - 1}] for {C} intents, got [{lab.min()}, {lab.max()}]")
-    if S == 0:
-        raise ValueError(f"{path}: empty data set")
-    return IntentDataset(
-        obs=arrays["obs"].astype(np.float32, copy=False),
-        labels=lab.astype(np.int64, copy=False),
-        alive=arrays["alive"].astype(bool, copy=False),
-        episode=arrays["episode"].astype(np.int64, copy=False),
-        step=arrays["step"].astype(np.int64, copy=False),
-        positions=arrays["positions"].astype(np.float32, copy=False),
-        meta=meta,
-        path=str(path),
-    )
+# One loader for every labelled data set: iso_mj.intent.dataset checks keys, dtypes,
+# shapes and label range; GAIN reads obs, labels, alive, episode, step and positions.
+IntentDataset = LabelledDataset
+load_intent_dataset = load_dataset
 
 
 def _windows(rows_by_ep: list[np.ndarray], window: int, burn_in: int) -> tuple[np.ndarray, np.ndarray]:
