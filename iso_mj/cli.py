@@ -37,10 +37,10 @@ def _fail(error: Exception) -> None:
 
 @app.command("env")
 def env_command(
-    world: str = typer.Argument(..., help="navigation (more worlds in later versions)"),
+    world: str = typer.Argument(..., help="navigation | collection | defense"),
     agents: int = typer.Option(4, "--agents", "-n", help="Number of robots."),
     episodes: int = typer.Option(5, "--episodes", "-e", min=1, help="Episodes to run."),
-    policy: str = typer.Option("heuristic", "--policy", "-p", help="heuristic | random | checkpoint path"),
+    policy: str = typer.Option("heuristic", "--policy", "-p", help="heuristic | random | noisy[:EPS] | checkpoint path"),
     seed: int = typer.Option(0, "--seed", help="Seed of the first episode (episode k uses seed + k)."),
     overrides: list[str] = typer.Option(None, "--set", help="Config override key=value (repeatable)."),
 ) -> None:
@@ -88,7 +88,7 @@ def labels_collect(
     scenario: str = typer.Option(..., "--scenario", "-s", help="World name, e.g. navigation."),
     agents: int = typer.Option(4, "--agents", "-n", help="Number of robots."),
     episodes: int = typer.Option(10, "--episodes", "-e", min=1, help="Episodes to record."),
-    policy: str = typer.Option("heuristic", "--policy", "-p", help="heuristic | random | checkpoint path"),
+    policy: str = typer.Option("heuristic", "--policy", "-p", help="heuristic | random | noisy[:EPS] | checkpoint path"),
     seed: int = typer.Option(0, "--seed", help="Seed of the first episode (episode k uses seed + k)."),
     out: str = typer.Option(..., "--out", "-o", help="Output .npz file (written atomically)."),
     overrides: list[str] = typer.Option(None, "--set", help="Config override key=value (repeatable)."),

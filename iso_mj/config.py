@@ -57,6 +57,39 @@ class NavigationConfig(WorldConfig):
         return self
 
 
+
+class CollectionConfig(WorldConfig):
+    """collection_v0: wheeled robots grip resources and bring them to a depot."""
+
+    n_agents: int = Field(6, ge=1, le=64, description="Number of robots (the paper uses 6, 8, 10, 12).")
+    max_steps: int = Field(600, ge=1, le=100_000, description="Env steps before truncation.")
+    arena_size: float = Field(15.0, gt=4.0, le=500.0, description="Side of the square arena (m).")
+    n_resources: int = Field(10, ge=1, le=64, description="Resources placed at random each reset.")
+    n_heavy: int = Field(3, ge=0, le=64, description="How many of the resources are heavy (the first n_heavy).")
+    light_radius: float = Field(0.2, gt=0.05, le=1.0, description="Radius of a light resource cylinder (m).")
+    light_mass: float = Field(1.0, gt=0.0, description="Mass of a light resource (kg).")
+    heavy_radius: float = Field(0.5, gt=0.05, le=2.0, description="Radius of a heavy resource cylinder (m); wide enough for two robots side by side.")
+    heavy_mass: float = Field(5.5, gt=0.0, description="Mass of a heavy resource (kg): with its friction, more than one robot's wheels can push.")
+    resource_friction: float = Field(0.5, gt=0.0, le=2.0, description="Sliding friction of resources on the floor (their geoms take priority over the floor's).")
+    depot_position: tuple[float, float] = Field((0.0, 0.0), description="Centre of the depot disc (m).")
+    depot_radius: float = Field(2.0, gt=0.1, le=10.0, description="A resource whose centre is inside this disc is delivered (m).")
+    drive_torque: float = Field(1.2, gt=0.0, le=1.2, description="Wheel torque of forward/backward (N m; the motors' ctrlrange is 1.2).")
+    turn_torque: float = Field(0.8, gt=0.0, le=1.2, description="Wheel torque (opposite signs) of turning in place (N m).")
+    d_coop: float = Field(3.0, gt=0.0, description="Two robots gripping the same heavy resource within this distance carry it together (m).")
+    coop_min_progress: float = Field(0.01, ge=0.0, description="A cooperative carry pays only on steps where the resource gets this much closer to the depot (m).")
+    n_resources_observed: int = Field(4, ge=0, le=64, description="Nearest undelivered resources in each observation (zero-padded).")
+    n_neighbours: int = Field(3, ge=0, le=32, description="Nearest robots in each observation (zero-padded).")
+    reward_delivery: float = Field(5.0, description="Reward to each robot gripping a resource when it is delivered.")
+    reward_coop: float = Field(2.0, description="Reward per step to each robot of a cooperative carry of a heavy resource.")
+    reward_step: float = Field(-0.01, description="Reward per step per robot (efficiency: finish sooner).")
+
+    @model_validator(mode="after")
+    def _heavy_count(self) -> "CollectionConfig":
+        if self.n_heavy > self.n_resources:
+            raise ValueError(f"n_heavy ({self.n_heavy}) must be <= n_resources ({self.n_resources})")
+        return self
+
+
 C = TypeVar("C", bound=BaseModel)
 
 

@@ -6,6 +6,7 @@ returns an action dict for the agents in play. `random_policy` samples the actio
 
 from __future__ import annotations
 
+import weakref
 from typing import Callable
 
 import numpy as np
@@ -81,8 +82,193 @@ def navigation_heuristic(env: MujocoParallelEnv) -> dict:
     return {agent: int(actions[i]) for i, agent in enumerate(env.possible_agents) if live[i]}
 
 
+# --------------------------------------------------------------------------- collection
+
+
+class _CollectionPlan:
+    """What the collection heuristic remembers between steps: each robot's claimed resource
+    (-1 none), for a heavy one its side (+1 / -1) of the pair, and a stuck detector."""
+
+    def __init__(self, n: int, positions: np.ndarray):
+        self.claim = np.full(n, -1, dtype=np.int64)
+        self.side = np.zeros(n)
+        self.anchor = positions.copy()  # where each robot was when it last made progress
+        self.still = np.zeros(n, dtype=np.int64)  # steps since then
+        self.escape = np.zeros(n, dtype=np.int64)  # steps of backing off left
+
+
+_collection_plans: "weakref.WeakKeyDictionary[MujocoParallelEnv, _CollectionPlan]" = weakref.WeakKeyDictionary()
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return (angle + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _turn_or_forward(error: np.ndarray, tolerance: np.ndarray) -> np.ndarray:
+    """Discrete actions from heading errors: turn in place until within tolerance, then forward."""
+    from iso_mj.envs.collection import FORWARD, LEFT, RIGHT
+
+    return np.where(np.abs(error) > tolerance, np.where(error > 0, LEFT, RIGHT), FORWARD)
+
+
+def _claim_resources(env, plan: _CollectionPlan) -> None:
+    """Greedy nearest assignment of free robots: one per light resource, two per heavy one
+    (a heavy resource that already has one robot goes first, so nobody waits long)."""
+    n, R = env.n_agents, env.config.n_resources
+    plan.claim[env.grip >= 0] = env.grip[env.grip >= 0]
+    plan.claim[(plan.claim >= 0) & env.delivered[np.maximum(plan.claim, 0)]] = -1
+    free = np.flatnonzero(plan.claim < 0)
+    if not len(free):
+        return
+    need = np.where(env.heavy, 2, 1) - np.bincount(plan.claim[plan.claim >= 0], minlength=R)
+    need[env.delivered] = 0
+    rel = env.resource_positions[None, :, :] - env.positions[free][:, None, :]
+    cost = np.hypot(rel[..., 0], rel[..., 1]) - 3.0 * (env.heavy & (need == 1))
+    while len(free) and (need > 0).any():
+        cost[:, need <= 0] = np.inf
+        k, r = np.unravel_index(np.argmin(cost), cost.shape)
+        if not np.isfinite(cost[k, r]):
+            break
+        i = free[k]
+        plan.claim[i] = r
+        if env.heavy[r]:
+            partner = np.flatnonzero((plan.claim == r) & (np.arange(n) != i))
+            if len(partner):
+                plan.side[i] = -plan.side[partner[0]]
+            else:
+                u = env.depot - env.resource_positions[r]
+                perp = np.array([-u[1], u[0]])
+                plan.side[i] = 1.0 if (env.positions[i] - env.resource_positions[r]) @ perp >= 0 else -1.0
+        need[r] -= 1
+        free = np.delete(free, k)
+        cost = np.delete(cost, k, axis=0)
+
+
+def _avoiding(env, plan: _CollectionPlan, travel: np.ndarray, targets: np.ndarray, influence: float = 0.7) -> np.ndarray:
+    """Directions (n, 2) to `targets` bent away from other robots and resources, for the
+    robots in `travel` (the rest are ignored): a robot ignores the robots that share its
+    claim and the resource it claims or carries."""
+    from iso_mj.envs.collection import ROBOT_RADIUS
+
+    pos, res = env.positions, env.resource_positions
+    to_target = targets - pos
+    desired = to_target / np.maximum(np.hypot(to_target[:, 0:1], to_target[:, 1:2]), 1e-6)
+    claim = plan.claim
+
+    def push(away: np.ndarray, gap: np.ndarray) -> np.ndarray:
+        strength = np.clip((influence - gap) / influence, 0.0, None) ** 2
+        unit = away / np.maximum(np.hypot(away[..., 0:1], away[..., 1:2]), 1e-6)
+        tangent = np.stack([-unit[..., 1], unit[..., 0]], axis=-1)
+        return ((2.0 * unit + tangent) * strength[..., None]).sum(axis=1)
+
+    away = pos[:, None, :] - pos[None, :, :]
+    gap = np.hypot(away[..., 0], away[..., 1]) - 2.0 * ROBOT_RADIUS
+    gap[(claim[:, None] == claim[None, :]) & (claim[:, None] >= 0)] = np.inf
+    np.fill_diagonal(gap, np.inf)
+    desired += push(away, gap)
+    away = pos[:, None, :] - res[None, :, :]
+    gap = np.hypot(away[..., 0], away[..., 1]) - env.resource_radii[None, :] - ROBOT_RADIUS
+    gap[:, env.delivered] = np.inf
+    mine = claim >= 0
+    gap[np.flatnonzero(mine), claim[mine]] = np.inf
+    desired += push(away, gap)
+    return desired
+
+
+def collection_heuristic(env: MujocoParallelEnv) -> dict:
+    """Collect-and-deliver for collection_v0.
+
+    Robots claim the nearest unclaimed resource (light ones alone, heavy ones in pairs),
+    drive round it to a standby point behind it (on the far side from the depot; the two
+    robots of a heavy resource side by side), face it, drive in until the gripper pad
+    touches, grip, and drive to the depot (a robot gripping a heavy resource waits for its
+    partner). The env releases a resource when it is delivered. Travel bends away from
+    other robots and resources; a robot that makes no progress for a while backs off.
+    """
+    from iso_mj.envs.collection import BACKWARD, GRIP, LEFT, STOP
+
+    n = env.n_agents
+    plan = _collection_plans.get(env)
+    if plan is None or env.step_count == 0:
+        plan = _collection_plans[env] = _CollectionPlan(n, env.positions)
+    _claim_resources(env, plan)
+    touching = env.pad_contacts()
+    headings = env.headings
+    counts = np.bincount(env.grip[env.grip >= 0], minlength=env.config.n_resources)
+    actions = np.full(n, STOP, dtype=np.int64)
+    travel = np.zeros(n, dtype=bool)  # steered with avoidance towards targets[i]
+    aim = np.zeros(n, dtype=bool)  # turned to face targets[i] exactly (docking)
+    targets = env.positions.copy()
+    tolerance = np.full(n, 0.3)
+    for i in range(n):
+        r, pos, heading = plan.claim[i], env.positions[i], headings[i]
+        if r < 0:
+            continue
+        centre = env.resource_positions[r]
+        if env.grip[i] == r:
+            if env.heavy[r] and counts[r] < 2:
+                continue  # wait for the partner
+            if env.heavy[r]:
+                # Both robots of the pair steer by the resource's bearing to the depot: their
+                # headings are equal (welded), so they take the same action.
+                aim[i], targets[i], tolerance[i] = True, pos + (env.depot - centre), 0.3
+            else:
+                travel[i], targets[i], tolerance[i] = True, env.depot + (pos - centre), 0.25
+            continue
+        radius = env.resource_radii[r]
+        u = env.depot - centre
+        u /= max(np.hypot(u[0], u[1]), 1e-6)
+        perp = np.array([-u[1], u[0]])
+        offset = 0.26 * plan.side[i] if env.heavy[r] else 0.0
+        surface = np.sqrt(radius**2 - offset**2)
+        facing = np.cos(heading) * u[0] + np.sin(heading) * u[1]
+        if touching[i, r] and facing > 0.85:
+            actions[i] = GRIP
+            continue
+        rel = pos - centre - perp * offset
+        along, across = rel @ u, rel @ perp
+        if along < -surface - 0.2 and abs(across) < 0.12 and facing > 0.9:
+            # In the corridor behind the resource, facing it: drive in to the pad contact.
+            aim[i], targets[i], tolerance[i] = True, centre + perp * offset - u * surface, 0.15
+            continue
+        standby = centre + perp * offset - u * (surface + 0.7)
+        if touching[i, r] or (along > -surface - 0.2 and np.hypot(along, across) < radius + 0.45):
+            actions[i] = BACKWARD  # too close on the wrong side: back off first
+            continue
+        if along > -surface - 0.3:
+            # On the depot side or beside it: go round on this robot's side first.
+            side = np.sign(across) if abs(across) > 1e-3 else 1.0
+            travel[i], targets[i] = True, centre + perp * side * (radius + 0.9) - u * (surface + 0.6)
+        elif np.hypot(*(standby - pos)) > 0.2:
+            travel[i], targets[i] = True, standby
+        else:
+            aim[i], targets[i], tolerance[i] = True, pos + u, 0.12
+    if travel.any() or aim.any():
+        direction = targets - env.positions
+        if travel.any():
+            direction = np.where(travel[:, None], _avoiding(env, plan, travel, targets), direction)
+        error = _wrap(np.arctan2(direction[:, 1], direction[:, 0]) - headings)
+        moving = travel | aim
+        actions[moving] = _turn_or_forward(error, tolerance)[moving]
+    # Stuck detector: a robot trying to move that has not got 0.3 m from where it was
+    # 25 steps ago backs off for a few steps.
+    trying = (actions != STOP) & (actions != GRIP) & ~((env.grip >= 0) & env.heavy[np.maximum(env.grip, 0)])
+    moved = np.hypot(*(env.positions - plan.anchor).T) > 0.3
+    plan.anchor[moved | ~trying] = env.positions[moved | ~trying]
+    plan.still = np.where(moved | ~trying, 0, plan.still + 1)
+    stuck = plan.still > 25
+    plan.escape[stuck] = 8
+    plan.still[stuck] = 0
+    escaping = plan.escape > 0
+    actions[escaping] = np.where(plan.escape[escaping] > 3, BACKWARD, LEFT)
+    plan.escape[escaping] -= 1
+    live = env.live
+    return {agent: int(actions[i]) for i, agent in enumerate(env.possible_agents) if live[i]}
+
+
 HEURISTICS: dict[str, Policy] = {
     "navigation": navigation_heuristic,
+    "collection": collection_heuristic,
 }
 
 

@@ -7,7 +7,26 @@ from pathlib import Path
 from iso_mj.envs.base import MujocoParallelEnv
 from iso_mj.envs.heuristics import Policy, heuristic_for, random_policy
 
-POLICY_HELP = "heuristic | random | PATH to a training checkpoint"
+POLICY_HELP = "heuristic | random | noisy[:EPS] (heuristic, each action random with prob. EPS, default 0.3) | PATH to a training checkpoint"
+
+
+def noisy(policy: Policy, epsilon: float) -> Policy:
+    """`policy` with each robot's action replaced, with probability `epsilon`, by a sample
+    of its action space. The coin and the sample come from the action space's own seeded
+    generator, so a seeded episode stays reproducible. Gives labelled data sets the
+    variety (waits, turns) that a clean heuristic rarely shows."""
+    if not 0.0 <= epsilon <= 1.0:
+        raise ValueError(f"noisy policy: epsilon must be in [0, 1], got {epsilon}")
+
+    def act(env: MujocoParallelEnv) -> dict:
+        actions = policy(env)
+        for agent in actions:
+            space = env.action_space(agent)
+            if space.np_random.random() < epsilon:
+                actions[agent] = space.sample()
+        return actions
+
+    return act
 
 
 def resolve_policy(spec: str, env: MujocoParallelEnv) -> Policy:
@@ -16,6 +35,13 @@ def resolve_policy(spec: str, env: MujocoParallelEnv) -> Policy:
         return heuristic_for(env.world_name)
     if spec == "random":
         return random_policy
+    if spec == "noisy" or spec.startswith("noisy:"):
+        epsilon = spec.partition(":")[2]
+        try:
+            value = float(epsilon) if epsilon else 0.3
+        except ValueError:
+            raise ValueError(f"noisy policy: {epsilon!r} is not a number; use e.g. noisy:0.3") from None
+        return noisy(heuristic_for(env.world_name), value)
     path = Path(spec)
     if path.exists():
         from iso_mj.experiment.checkpoints import load_policy

@@ -1,0 +1,478 @@
+"""collection_v0: wheeled robots grip resources and bring them to a depot.
+
+| | |
+|---|---|
+| Id | `collection_v0` (`make_env("collection", ...)`) |
+| Agents | `robot_0` ... `robot_{n-1}`, n >= 1 (the paper uses 6, 8, 10, 12) |
+| Arena | `arena_size` square (15 m), four walls, a depot disc (`depot_radius` 2 m, visual mocap marker `depot_0`) at `depot_position` |
+| Robots | `agents/diff_drive.xml`: 4.5 kg box chassis on a free joint, two motor-driven wheels (r = 0.08 m) with floor friction, two frictionless casters, a front `gripper` pad; top speed about 1.5 m/s |
+| Resources | `n_resources` (10) free cylinders `resource_<r>` on the floor, placed at random each reset; the first `n_heavy` (3) are heavy: `heavy_radius` 0.5 m, `heavy_mass` 5.5 kg, the others `light_radius` 0.2 m, `light_mass` 1 kg; sliding friction `resource_friction` (0.5) |
+| Actions | `Discrete(6)`: 0 stop, 1 forward, 2 backward (both wheels at `drive_torque`), 3 turn left, 4 turn right (wheels at -/+ `turn_torque`), 5 grip/release toggle (wheels idle) |
+| Gripping | one `weld` equality `grip_<i>_<r>` per (robot, resource) pair, inactive in the MJCF. Grip (action 5 while not gripping) switches on the weld of a resource that the robot's `gripper` pad touches (a MuJoCo contact; the pad has a 3 cm detection margin that exerts no force), with its relative pose set to the current one so nothing jumps; action 5 while gripping switches it off |
+| Heavy | one robot's wheels (at most 2 x 1.2 N m / 0.08 m = 30 N at stall, less in practice) cannot overcome a heavy resource's floor friction (0.5 x 5.5 kg x g = 27 N): alone it moves it by millimetres; two robots carry it at about 0.5 m/s (tests/test_collection.py checks both) |
+| Physics | timestep 0.01 s, `frame_skip` 10, so one env step is 0.1 s |
+| Observation | `Box(-2, 2, (11 + 5K + 4M,))`, float32, clipped, in blocks: own position / (size/2) (2), heading cos, sin (2), velocity / 1.5 m/s (2), yaw rate / 3 rad/s (1), gripping flag (1), gripped resource is heavy (1), depot position relative to the robot in the robot frame / size (2); for the K = `n_resources_observed` nearest undelivered resources, nearest first: relative positions in the robot frame / size (2K), heavy flags (K), robots other than this one gripping it / 2 (K), present flags (K); for the M = `n_neighbours` nearest robots: relative positions in the robot frame / size (2M), their gripping flags (M), present flags (M). Missing entries are zeros. |
+| State | `Box(-2, 2, (7n + 5R + 2,))`: robot positions / (size/2) (2n), heading cos, sin (2n), velocities / 1.5 (2n), gripping flags (n); resource positions / (size/2) (2R), heavy flags (R), delivered flags (R), number of robots gripping it / 2 (R); depot position / (size/2) (2) |
+| Rewards | per robot and step: `reward_step` (-0.01); `reward_delivery` (+5) to each robot gripping a resource at the step its centre enters the depot disc (a resource pushed in with nobody gripping it pays `reward_delivery / n` to every robot in play instead); `reward_coop` (+2) to each robot gripping a heavy resource that another robot within `d_coop` (3 m) also grips, on steps where that resource gets at least `coop_min_progress` (1 cm) closer to the depot (so holding still pays nothing) |
+| Delivery | a delivered resource is released (its welds switched off) and parked at rest at a storage spot outside the east wall; no body is deleted |
+| Termination | none per robot; the episode ends for everyone on success |
+| Truncation | after `max_steps` (600) env steps |
+| Success | every resource delivered |
+| Infos | per robot: `position`, `velocity` (2,), `heading` (yaw, rad), `grip` (index of the gripped resource, -1 for none), `nearest_distance` (to the nearest other robot, inf when alone); shared arrays: `resource_positions` (R, 2), `delivered` (R,), `heavy` (R,), `depot` (2,) |
+| Intents | Collect, Transport, Cooperate, Explore |
+
+Bump the version when rewards, observations or dynamics change: results depend on it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import mujoco
+import numpy as np
+from dm_control import mjcf
+
+from iso_mj.config import CollectionConfig
+from iso_mj.envs.base import MujocoParallelEnv, StepOutcome
+from iso_mj.resources import agent_xml
+from iso_mj.sim import (
+    KIND_RESOURCE,
+    World,
+    add_mocap_markers,
+    compile_world,
+    make_arena,
+    sample_separated,
+)
+from iso_mj.sim.world import ROBOT_PREFIX
+
+STOP, FORWARD, BACKWARD, LEFT, RIGHT, GRIP = range(6)
+ROBOT_RADIUS = 0.3  # the chassis footprint (0.22 x 0.215 half extents) with some room
+MAX_SPEED = 1.5  # m/s, for scaling observations
+MAX_YAW_RATE = 3.0  # rad/s
+CHASSIS_OFFSET = np.array([0.0, 0.0, 0.1])  # `body` inside the free attachment frame
+GRIP_MARGIN = 0.03  # the gripper pad reports contacts this far out, without force
+RESOURCE_HALF_HEIGHT = 0.15
+OBS_CLIP = 2.0
+QPOS_PER_ROBOT, QVEL_PER_ROBOT = 9, 8  # free joint + two wheel hinges
+QPOS_PER_RESOURCE, QVEL_PER_RESOURCE = 7, 6
+
+
+def attach_wheeled_robots(arena: mjcf.RootElement, n: int) -> list[str]:
+    """Attach `n` copies of `agents/diff_drive.xml` as `robot_<i>`, each on a free joint.
+
+    dm_control only allows a free joint at the top level of the composed model, so the
+    joint sits on the attachment frame (body and joint both named `robot_<i>/`).
+    """
+    names = []
+    for i in range(n):
+        robot = mjcf.from_path(str(agent_xml("diff_drive.xml")))
+        robot.model = f"{ROBOT_PREFIX}_{i}"
+        arena.worldbody.attach(robot).add("freejoint")
+        names.append(robot.model)
+    return names
+
+
+class ObservationLayout:
+    """Column blocks of the collection observation (the spec table's order) and their scales."""
+
+    BASE = 11
+
+    def __init__(self, cfg: CollectionConfig):
+        K, M = cfg.n_resources_observed, cfg.n_neighbours
+        self.k = min(K, cfg.n_resources)  # resource slots that can be filled
+        self.m = min(M, cfg.n_agents - 1)  # neighbours actually present
+        base = self.BASE
+        self.res_pos = slice(base, base + 2 * self.k)
+        self.res_heavy = slice(base + 2 * K, base + 2 * K + self.k)
+        self.res_others = slice(base + 3 * K, base + 3 * K + self.k)
+        self.res_present = slice(base + 4 * K, base + 4 * K + self.k)
+        base += 5 * K
+        self.nb_pos = slice(base, base + 2 * self.m)
+        self.nb_grip = slice(base + 2 * M, base + 2 * M + self.m)
+        self.nb_present = slice(base + 3 * M, base + 3 * M + self.m)
+        self.dim = base + 4 * M
+        size = cfg.arena_size
+        scale = np.ones(self.dim, dtype=np.float32)
+        scale[0:2] = 2.0 / size
+        scale[4:6] = 1.0 / MAX_SPEED
+        scale[6] = 1.0 / MAX_YAW_RATE
+        scale[9:11] = 1.0 / size
+        scale[self.BASE : self.BASE + 2 * K] = 1.0 / size
+        scale[self.BASE + 3 * K : self.BASE + 4 * K] = 0.5
+        scale[base : base + 2 * M] = 1.0 / size
+        self.scale = scale
+
+
+class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
+    """See the module docstring for the spec."""
+
+    world_name = "collection"
+    version = 0
+    intents = ("Collect", "Transport", "Cooperate", "Explore")
+
+    # ------------------------------------------------------------------ build
+
+    def _build_world(self) -> World:
+        cfg = self.config
+        n, R = cfg.n_agents, cfg.n_resources
+        arena = make_arena(cfg.arena_size, cfg.timestep)
+        names = attach_wheeled_robots(arena, n)
+        self.heavy = np.arange(R) < cfg.n_heavy
+        self.resource_radii = np.where(self.heavy, cfg.heavy_radius, cfg.light_radius)
+        masses = np.where(self.heavy, cfg.heavy_mass, cfg.light_mass)
+        robot_bodies = [arena.find("body", f"{name}/body") for name in names]
+        for name in names:
+            pad = arena.find("geom", f"{name}/gripper")
+            pad.margin, pad.gap = GRIP_MARGIN, GRIP_MARGIN  # detect early, push only on touch
+        resource_bodies = []
+        for r in range(R):
+            body = arena.worldbody.add("body", name=f"resource_{r}", pos=[0.0, 0.0, RESOURCE_HALF_HEIGHT])
+            body.add("freejoint", name=f"resource_{r}")
+            # Contact bits 4 (floor, wheels) and 1 (robots, walls, each other); priority so
+            # the resource's friction, not the floor's, sets the sliding resistance.
+            body.add(
+                "geom", name=f"resource_{r}", type="cylinder",
+                size=[self.resource_radii[r], RESOURCE_HALF_HEIGHT], mass=masses[r],
+                friction=[cfg.resource_friction, 0.005, 0.0001], contype=5, conaffinity=5, priority=1,
+                rgba=[0.85, 0.2, 0.2, 1.0] if self.heavy[r] else [0.95, 0.8, 0.2, 1.0],
+            )
+            resource_bodies.append(body)
+        for i, robot_body in enumerate(robot_bodies):
+            for r, resource_body in enumerate(resource_bodies):
+                arena.equality.add(
+                    "weld", name=f"grip_{i}_{r}", body1=robot_body, body2=resource_body,
+                    active="false", solref=[0.02, 1.0],
+                )
+        add_mocap_markers(
+            arena, "depot", [cfg.depot_radius], height=0.02, rgba=(0.2, 0.8, 0.3, 0.4), collides=False
+        )
+        world = compile_world(
+            arena, names, cfg.frame_skip, kinds={"resource_": KIND_RESOURCE}, mocap_prefixes=("depot",)
+        )
+        model = world.model
+        model.opt.timestep = cfg.timestep
+
+        # Ids and index arrays, resolved once. Robots are attached first, then resources, so
+        # their qpos/qvel/ctrl are contiguous robot-major blocks (checked here).
+        robot_q = world.joint_qpos_adr([f"{r}/" for r in names])
+        robot_v = world.joint_dof_adr([f"{r}/" for r in names])
+        res_q = world.joint_qpos_adr([f"resource_{r}" for r in range(R)])
+        res_v = world.joint_dof_adr([f"resource_{r}" for r in range(R)])
+        _check_stride(robot_q, 0, QPOS_PER_ROBOT, "robot qpos")
+        _check_stride(robot_v, 0, QVEL_PER_ROBOT, "robot qvel")
+        _check_stride(res_q, QPOS_PER_ROBOT * n, QPOS_PER_RESOURCE, "resource qpos")
+        _check_stride(res_v, QVEL_PER_ROBOT * n, QVEL_PER_RESOURCE, "resource qvel")
+        self._robot_q = slice(0, QPOS_PER_ROBOT * n)
+        self._robot_v = slice(0, QVEL_PER_ROBOT * n)
+        self._res_q = slice(QPOS_PER_ROBOT * n, QPOS_PER_ROBOT * n + QPOS_PER_RESOURCE * R)
+        self._res_v = slice(QVEL_PER_ROBOT * n, QVEL_PER_ROBOT * n + QVEL_PER_RESOURCE * R)
+        wheels = world.ids("actuator", [f"{r}/{side}" for r in names for side in ("wheel_left", "wheel_right")])
+        if not np.array_equal(wheels, np.arange(2 * n)) or model.nu != 2 * n:
+            raise RuntimeError("wheel actuators are not robot-major in ctrl")
+        self._eq_ids = np.array(
+            [[model.equality(f"grip_{i}_{r}").id for r in range(R)] for i in range(n)], dtype=np.int64
+        )
+        self._chassis_ids = world.ids("body", [f"{r}/body" for r in names])
+        self._resource_body_ids = world.ids("body", [f"resource_{r}" for r in range(R)])
+        # Which robot's gripper pad, which resource, each geom is (-1 for neither).
+        self._pad_owner = np.full(model.ngeom, -1, dtype=np.int64)
+        self._pad_owner[world.ids("geom", [f"{r}/gripper" for r in names])] = np.arange(n)
+        self._resource_of_geom = np.full(model.ngeom, -1, dtype=np.int64)
+        self._resource_of_geom[world.ids("geom", [f"resource_{r}" for r in range(R)])] = np.arange(R)
+        # The wheel torques of each action, one (2,) row per action.
+        drive, turn = cfg.drive_torque, cfg.turn_torque
+        self._wheel_table = np.array(
+            [[0.0, 0.0], [drive, drive], [-drive, -drive], [-turn, turn], [turn, -turn], [0.0, 0.0]]
+        )
+        half = cfg.arena_size / 2.0
+        spacing = 2.0 * max(cfg.heavy_radius, cfg.light_radius) + 0.3
+        self._storage = np.stack(
+            [np.full(R, half + 1.0 + spacing / 2 + spacing * (np.arange(R) // 8)),
+             -half + spacing * (np.arange(R) % 8) + spacing / 2],
+            axis=1,
+        )
+        self.depot = np.asarray(cfg.depot_position, dtype=np.float64)
+        self._layout = ObservationLayout(cfg)
+        self._self_distance = np.diag(np.full(n, np.inf))
+        self._rows = np.arange(n)[:, None]
+        self._step_rewards = np.full(n, cfg.reward_step)
+        self._eye = np.eye(n, dtype=bool)
+        return world
+
+    def _make_action_space(self) -> gymnasium.spaces.Discrete:
+        return gymnasium.spaces.Discrete(6)
+
+    def _make_observation_space(self) -> gymnasium.spaces.Box:
+        return gymnasium.spaces.Box(-OBS_CLIP, OBS_CLIP, (self._layout.dim,), dtype=np.float32)
+
+    def _make_state_space(self) -> gymnasium.spaces.Box:
+        dim = 7 * self.config.n_agents + 5 * self.config.n_resources + 2
+        return gymnasium.spaces.Box(-OBS_CLIP, OBS_CLIP, (dim,), dtype=np.float32)
+
+    # ------------------------------------------------------------------ episode
+
+    def _initialize_episode(self, rng: np.random.Generator) -> None:
+        cfg = self.config
+        n, R, half = cfg.n_agents, cfg.n_resources, cfg.arena_size / 2.0
+        margin = 1.1  # keeps resources off the walls: a robot needs room to get behind one
+        depot = (self.depot[None], np.array([cfg.depot_radius]))
+        resources = sample_separated(
+            rng, R, half - margin, radius=self.resource_radii, spacing=0.8, avoid=depot, what="resources"
+        )
+        starts = sample_separated(
+            rng, n, half - 0.3, radius=ROBOT_RADIUS, spacing=0.3,
+            avoid=(resources, self.resource_radii), what="robots",
+        )
+        yaws = rng.uniform(-np.pi, np.pi, n)
+        self._place(starts, yaws, resources)
+
+    def set_layout(self, starts: np.ndarray, yaws: np.ndarray, resources: np.ndarray) -> None:
+        """Place robots (positions, yaws) and resources by hand, at rest, nothing gripped or
+        delivered; for scripted scenarios and tests. Call after reset()."""
+        n, R = self._n, self.config.n_resources
+        self._place(
+            np.asarray(starts, float).reshape(n, 2),
+            np.asarray(yaws, float).reshape(n),
+            np.asarray(resources, float).reshape(R, 2),
+        )
+        mujoco.mj_forward(self.model, self.data)
+
+    def _place(self, starts: np.ndarray, yaws: np.ndarray, resources: np.ndarray) -> None:
+        n, R = self._n, self.config.n_resources
+        data = self.data
+        data.qvel[:] = 0.0
+        robots = data.qpos[self._robot_q].reshape(n, QPOS_PER_ROBOT)
+        robots[:] = 0.0
+        robots[:, 0:2] = starts
+        robots[:, 3] = np.cos(yaws / 2.0)
+        robots[:, 6] = np.sin(yaws / 2.0)
+        res = data.qpos[self._res_q].reshape(R, QPOS_PER_RESOURCE)
+        res[:] = 0.0
+        res[:, 0:2] = resources
+        res[:, 2] = RESOURCE_HALF_HEIGHT
+        res[:, 3] = 1.0
+        data.eq_active[:] = 0
+        data.mocap_pos[self.world.mocap_ids["depot"], :2] = self.depot
+        self.grip = np.full(n, -1, dtype=np.int64)
+        self.delivered = np.zeros(R, dtype=bool)
+        self._refresh()
+        self._prev_depot_distance = self._res_depot_distance.copy()
+
+    # ------------------------------------------------------------------ step hooks
+
+    def _actions_to_ctrl(self, actions: np.ndarray, live: np.ndarray) -> np.ndarray:
+        acts = actions.astype(np.int64)
+        acts[~live] = STOP
+        toggles = acts == GRIP
+        if toggles.any():
+            self._toggle_grips(np.flatnonzero(toggles))
+        self._ctrl[:] = self._wheel_table[acts].ravel()
+        return self._ctrl
+
+    def _toggle_grips(self, robots: np.ndarray) -> None:
+        """Release the robots that grip; the others grip a resource their pad touches."""
+        data, eq = self.data, self._eq_ids
+        holding = self.grip[robots] >= 0
+        released = robots[holding]
+        if len(released):
+            data.eq_active[eq[released, self.grip[released]]] = 0
+            self.grip[released] = -1
+        trying = robots[~holding]
+        if not len(trying) or not data.ncon:
+            return
+        touching = self.pad_contacts()
+        for i in trying:
+            candidates = [r for r in np.flatnonzero(touching[i]) if not self.delivered[r]]
+            if candidates:
+                self._weld(int(i), int(candidates[0]))
+
+    def pad_contacts(self) -> np.ndarray:
+        """(n, R) bool: robot i's gripper pad touches resource r (a MuJoCo contact now)."""
+        out = np.zeros((self._n, self.config.n_resources), dtype=bool)
+        if self.data.ncon:
+            geoms = self.data.contact.geom
+            for a, b in ((0, 1), (1, 0)):
+                pad, res = self._pad_owner[geoms[:, a]], self._resource_of_geom[geoms[:, b]]
+                hit = (pad >= 0) & (res >= 0)
+                out[pad[hit], res[hit]] = True
+        return out
+
+    def _weld(self, i: int, r: int) -> None:
+        """Switch on weld (robot i, resource r) at the bodies' current relative pose."""
+        robot = self.data.qpos[self._robot_q].reshape(self._n, QPOS_PER_ROBOT)[i]
+        res = self.data.qpos[self._res_q].reshape(-1, QPOS_PER_RESOURCE)[r]
+        q1 = robot[3:7] / np.linalg.norm(robot[3:7])
+        q1_inv = np.empty(4)
+        mujoco.mju_negQuat(q1_inv, q1)
+        offset = np.empty(3)
+        mujoco.mju_rotVecQuat(offset, CHASSIS_OFFSET, q1)
+        chassis = robot[0:3] + offset
+        relpos, relquat = np.empty(3), np.empty(4)
+        mujoco.mju_rotVecQuat(relpos, res[0:3] - chassis, q1_inv)
+        mujoco.mju_mulQuat(relquat, q1_inv, res[3:7] / np.linalg.norm(res[3:7]))
+        eq = self._eq_ids[i, r]
+        # Weld data: anchor (3), relative position of body2 in body1's frame (3), relative
+        # quaternion (4), torque scale (1).
+        self.model.eq_data[eq, 0:3] = 0.0
+        self.model.eq_data[eq, 3:6] = relpos
+        self.model.eq_data[eq, 6:10] = relquat
+        self.model.eq_data[eq, 10] = 1.0
+        self.data.eq_active[eq] = 1
+        self.grip[i] = r
+
+    def _after_physics(self) -> StepOutcome:
+        cfg = self.config
+        self._refresh()
+        rewards = self._step_rewards.copy()
+        events = {"delivered": 0.0, "coop_steps": 0.0}
+        arrived = self._res_depot_distance < cfg.depot_radius
+        arrived &= ~self.delivered
+        if arrived.any():
+            self._deliver(np.flatnonzero(arrived), rewards, events)
+        gripping = self.grip >= 0
+        if gripping.sum() >= 2:
+            g = self.grip
+            progress = self._prev_depot_distance - self._res_depot_distance
+            partner = (g[:, None] == g[None, :]) & gripping[:, None] & (self._dist < cfg.d_coop)
+            coop = partner.any(axis=1) & self.heavy[g] & (progress[g] >= cfg.coop_min_progress)
+            if coop.any():
+                rewards += cfg.reward_coop * coop
+                events["coop_steps"] = float(coop.sum())
+        self._prev_depot_distance = self._res_depot_distance.copy()
+        return StepOutcome(
+            rewards=rewards, terminated=np.zeros(self._n, dtype=bool), success=bool(self.delivered.all()),
+            events=events,
+        )
+
+    def _deliver(self, arrived: np.ndarray, rewards: np.ndarray, events: dict[str, float]) -> None:
+        """Pay for, release and park the resources that just entered the depot."""
+        cfg, data = self.config, self.data
+        live = self._live
+        for r in arrived:
+            holders = np.flatnonzero(self.grip == r)
+            if len(holders):
+                rewards[holders] += cfg.reward_delivery
+                data.eq_active[self._eq_ids[holders, r]] = 0
+                self.grip[holders] = -1
+            else:
+                rewards[live] += cfg.reward_delivery / self._n
+        self.delivered[arrived] = True
+        events["delivered"] = float(len(arrived))
+        res_q = data.qpos[self._res_q].reshape(-1, QPOS_PER_RESOURCE)
+        res_q[arrived] = [0.0, 0.0, RESOURCE_HALF_HEIGHT, 1.0, 0.0, 0.0, 0.0]
+        res_q[arrived, 0:2] = self._storage[arrived]
+        data.qvel[self._res_v].reshape(-1, QVEL_PER_RESOURCE)[arrived] = 0.0
+        self._refresh()
+
+    def _refresh(self) -> None:
+        """Read robot and resource poses once per step; everything else uses these."""
+        n = self._n
+        qpos, qvel = self.data.qpos, self.data.qvel
+        robots = qpos[self._robot_q].reshape(n, QPOS_PER_ROBOT)
+        vel = qvel[self._robot_v].reshape(n, QVEL_PER_ROBOT)
+        self.positions = robots[:, 0:2].copy()
+        self.velocities = vel[:, 0:2].copy()
+        self.yaw_rates = vel[:, 5].copy()
+        w, x, y, z = robots[:, 3], robots[:, 4], robots[:, 5], robots[:, 6]
+        cos, sin = 1.0 - 2.0 * (y * y + z * z), 2.0 * (w * z + x * y)
+        norm = np.hypot(cos, sin)
+        self.cos_sin = np.stack([cos / norm, sin / norm], axis=1)
+        self.resource_positions = qpos[self._res_q].reshape(-1, QPOS_PER_RESOURCE)[:, 0:2].copy()
+        to_depot = self.resource_positions - self.depot
+        self._res_depot_distance = np.hypot(to_depot[:, 0], to_depot[:, 1])
+        delta = self.positions[None, :, :] - self.positions[:, None, :]  # [i, j] = p_j - p_i
+        self._rel = delta
+        self._dist = np.hypot(delta[..., 0], delta[..., 1])
+        self._dist += self._self_distance
+
+    @property
+    def headings(self) -> np.ndarray:
+        """(n,) yaw of each robot (rad)."""
+        return np.arctan2(self.cos_sin[:, 1], self.cos_sin[:, 0])
+
+    def _to_robot_frame(self, rel: np.ndarray) -> np.ndarray:
+        """(n, k, 2) world-frame offsets -> the same offsets in each robot's frame."""
+        c, s = self.cos_sin[:, 0:1], self.cos_sin[:, 1:2]
+        x, y = rel[..., 0], rel[..., 1]
+        return np.stack([c * x + s * y, c * y - s * x], axis=-1)
+
+    def _observations(self) -> np.ndarray:
+        n, L, R = self._n, self._layout, self.config.n_resources
+        obs = np.zeros((n, L.dim), dtype=np.float32)
+        gripping = self.grip >= 0
+        obs[:, 0:2] = self.positions
+        obs[:, 2:4] = self.cos_sin
+        obs[:, 4:6] = self.velocities
+        obs[:, 6] = self.yaw_rates
+        obs[:, 7] = gripping
+        obs[:, 8] = gripping & self.heavy[self.grip]
+        # One rotation for the depot and every resource offset together.
+        targets = np.concatenate([self.depot[None], self.resource_positions])
+        rel = self._to_robot_frame(targets[None, :, :] - self.positions[:, None, :])
+        obs[:, 9:11] = rel[:, 0]
+        if L.k:
+            res_rel = rel[:, 1:]
+            distance = np.hypot(res_rel[..., 0], res_rel[..., 1])
+            distance[:, self.delivered] = np.inf
+            nearest = np.argsort(distance, axis=1)[:, : L.k]
+            present = ~self.delivered[nearest]
+            counts = np.bincount(self.grip[gripping], minlength=R)
+            others = counts[nearest] - (self.grip[:, None] == nearest)
+            obs[:, L.res_pos] = (res_rel[self._rows, nearest] * present[..., None]).reshape(n, -1)
+            obs[:, L.res_heavy] = self.heavy[nearest] & present
+            obs[:, L.res_others] = others * present
+            obs[:, L.res_present] = present
+        if L.m:
+            nearest = np.argsort(self._dist, axis=1)[:, : L.m]
+            obs[:, L.nb_pos] = self._to_robot_frame(self._rel[self._rows, nearest]).reshape(n, -1)
+            obs[:, L.nb_grip] = gripping[nearest]
+            obs[:, L.nb_present] = 1.0
+        obs *= L.scale  # one multiply normalises every column (see the spec table)
+        np.minimum(obs, OBS_CLIP, out=obs)
+        np.maximum(obs, -OBS_CLIP, out=obs)
+        return obs
+
+    def _infos(self) -> list[dict[str, Any]]:
+        nearest = self._dist.min(axis=1) if self._n > 1 else np.full(1, np.inf)
+        headings = self.headings.tolist()
+        grips = self.grip.tolist()
+        near = nearest.tolist()
+        shared = {
+            "resource_positions": self.resource_positions,
+            "delivered": self.delivered.copy(),
+            "heavy": self.heavy,
+            "depot": self.depot,
+        }
+        return [
+            {
+                "position": self.positions[i],
+                "velocity": self.velocities[i],
+                "heading": headings[i],
+                "grip": grips[i],
+                "nearest_distance": near[i],
+                **shared,
+            }
+            for i in range(self._n)
+        ]
+
+    def state(self) -> np.ndarray:
+        half = self.config.arena_size / 2.0
+        counts = np.bincount(self.grip[self.grip >= 0], minlength=self.config.n_resources)
+        parts = [
+            (self.positions / half).ravel(),
+            self.cos_sin.ravel(),
+            (self.velocities / MAX_SPEED).ravel(),
+            (self.grip >= 0).astype(np.float64),
+            (self.resource_positions / half).ravel(),
+            self.heavy.astype(np.float64),
+            self.delivered.astype(np.float64),
+            counts / 2.0,
+            self.depot / half,
+        ]
+        return np.clip(np.concatenate(parts), -OBS_CLIP, OBS_CLIP).astype(np.float32)
+
+
+def _check_stride(adr: np.ndarray, start: int, stride: int, what: str) -> None:
+    if not np.array_equal(adr, start + stride * np.arange(len(adr))):
+        raise RuntimeError(f"{what} is not a contiguous block: attach robots before resources")

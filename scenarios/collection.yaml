@@ -1,0 +1,27 @@
+# collection_v0 defaults (paper Table 4: 15 x 15 m, depot, 10 resources, n in {6, 8, 10, 12}).
+# Every key is a field of iso_mj.config.CollectionConfig; make_env overrides win.
+n_agents: 6
+seed: 0
+max_steps: 600
+timestep: 0.01
+frame_skip: 10
+arena_size: 15.0
+n_resources: 10
+n_heavy: 3
+light_radius: 0.2
+light_mass: 1.0
+heavy_radius: 0.5
+heavy_mass: 5.5
+resource_friction: 0.5
+depot_position: [0.0, 0.0]
+depot_radius: 2.0
+drive_torque: 1.2
+turn_torque: 0.8
+d_coop: 3.0
+coop_min_progress: 0.01
+n_resources_observed: 4
+n_neighbours: 3
+reward_delivery: 5.0
+reward_coop: 2.0
+reward_step: -0.01
+intent_labels: true
