@@ -248,3 +248,25 @@ def test_labels_stats_command(nav, tmp_path):
     assert result.exit_code == 0 and "Navigate" in result.output and "kappa" in result.output
     result = runner.invoke(app, ["labels", "stats", str(tmp_path / "missing.npz")])
     assert result.exit_code == 2 and "no data set" in result.output
+
+
+def test_defense_features_from_infos_match_the_true_intruders():
+    from iso_mj.envs.registry import WORLDS
+
+    if "defense" not in WORLDS:
+        pytest.skip("the defense world is not registered yet")
+    from iso_mj.envs.heuristics import defense_heuristic
+    from iso_mj.intent.dtw import defense_features
+
+    env = make_env("defense", n_agents=8)
+    truth = []
+
+    def policy(env):  # features from every intruder, read before the step, as collect_dataset records
+        truth.append(defense_features(env.positions.copy(), env.velocities.copy(), env.intruder_positions.copy(),
+                                      env.active.copy(), np.zeros(2)))
+        return defense_heuristic(env)
+
+    ds = collect_dataset(env, policy, episodes=1, seed=3)
+    rebuilt = defense_dataset_features(ds, np.arange(len(ds)))
+    np.testing.assert_allclose(rebuilt, np.asarray(truth), atol=1e-4)
+    assert np.asarray(truth)[..., 4].any()  # the support flag is exercised
