@@ -233,3 +233,78 @@ def gain_eval(
     except (ValueError, OSError) as error:
         _fail(error)
     _print_intent_metrics(f"GAIN {checkpoint} on {data}", metrics)
+
+
+# ---------------------------------------------------------------------------- train (runner + learners)
+
+ABLATIONS = {"gain": {"gain": False}, "attention": {"gain_attention": "mlp"}, "iso": {"iso": False}, "agea": {"agea": False}}
+
+
+def split_train_overrides(pairs: list[str] | None) -> tuple[dict, dict, dict]:
+    """`--set` pairs for `train`: `env.key=v` -> the world, `run.key=v` -> the run, `key=v` or
+    `learner.key=v` -> the learner's config."""
+    env, run, learner = {}, {}, {}
+    for key, value in parse_overrides(pairs).items():
+        scope, dot, rest = key.partition(".")
+        if dot and scope == "env":
+            env[rest] = value
+        elif dot and scope == "run":
+            run[rest] = value
+        elif dot and scope == "learner":
+            learner[rest] = value
+        else:
+            learner[key] = value
+    return env, run, learner
+
+
+@app.command("train")
+def train_command(
+    scenario: str = typer.Option("navigation", "--scenario", help="World name (navigation, collection, defense, ...)."),
+    agents: int = typer.Option(4, "--agents", "-n", help="Number of robots."),
+    algo: str = typer.Option("iso_magcg", "--algo", help="Learner (iso_magcg, random, ...)."),
+    steps: int = typer.Option(100_000, "--steps", help="Env steps to train (one step of one world each)."),
+    seed: int = typer.Option(0, "--seed", help="Run seed."),
+    out: str = typer.Option(..., "--out", "-o", help="Run folder: config, metrics.jsonl, summary.json, checkpoint.pt."),
+    num_envs: int = typer.Option(None, "--num-envs", help="Worlds stepped together (default: the core count)."),
+    eval_every: int = typer.Option(10_000, "--eval-every", help="Env steps between evaluations and checkpoints."),
+    resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its checkpoint."),
+    ablate: list[str] = typer.Option(None, "--ablate", help="gain | attention | iso | agea (repeatable)."),
+    heads: int = typer.Option(None, "--heads", help="GAIN attention heads (the K = 1 ablation: --heads 1)."),
+    overrides: list[str] = typer.Option(None, "--set", help="key=value (learner), env.key=value, run.key=value."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar."),
+) -> None:
+    """Train a learner; results in --out (summary.json has tsr, acr, ce, cs, intent_accuracy, ...)."""
+    from iso_mj.config import ConfigError
+    from iso_mj.envs import make_env
+    from iso_mj.experiment.checkpoints import CheckpointError
+    from iso_mj.experiment.runner import RichProgress, RunError, Runner
+
+    try:
+        env_over, run_over, learner_over = split_train_overrides(overrides)
+        for name in ablate or []:
+            if name not in ABLATIONS:
+                raise ConfigError(f"unknown --ablate {name!r}; allowed: {', '.join(ABLATIONS)}")
+            learner_over.update(ABLATIONS[name])
+        if heads is not None:
+            learner_over["gain_heads"] = heads
+        make_env(scenario, n_agents=agents, seed=seed, **env_over)  # fail early on a bad world config
+        run_cfg = {"steps": steps, "seed": seed, "eval_every": eval_every, **run_over}
+        if num_envs is not None:
+            run_cfg["num_envs"] = num_envs
+        callbacks = [RichProgress(f"{algo} {scenario} n={agents}", console=console)] if progress else []
+        runner = Runner(lambda i: make_env(scenario, n_agents=agents, seed=seed, **env_over), algo, run_cfg,
+                        learner_over, out=out, callbacks=callbacks, resume=resume,
+                        meta={"world": scenario.removesuffix("_v0"), "n_agents": agents})
+        summary = runner.run()
+    except (ConfigError, CheckpointError) as error:
+        _fail(error)
+    except RunError as error:
+        console.print(f"[red]run stopped:[/red] {error}")
+        raise typer.Exit(1)
+    table = Table(title=f"{algo} on {scenario}, {agents} robots, {summary['env_steps']} env steps (seed {seed})")
+    for key in ("tsr", "acr", "ce", "cs", "intent_accuracy", "env_steps_per_s"):
+        table.add_column(key, justify="right")
+    table.add_row(*("n/a" if summary[k] is None else f"{summary[k]:.3g}" for k in
+                    ("tsr", "acr", "ce", "cs", "intent_accuracy", "env_steps_per_s")))
+    console.print(table)
+    console.print(f"results in {out} (checkpoint {summary['checkpoint']})")
