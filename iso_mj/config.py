@@ -57,6 +57,45 @@ class NavigationConfig(WorldConfig):
         return self
 
 
+class DefenseConfig(WorldConfig):
+    """defense_v0: point-mass defenders intercept scripted intruders before they reach the base."""
+
+    n_agents: int = Field(8, ge=1, le=256, description="Number of defenders.")
+    max_steps: int = Field(300, ge=1, le=100_000, description="Env steps before truncation.")
+    arena_size: float = Field(25.0, gt=2.0, le=500.0, description="Side of the square arena (m).")
+    n_intruders: int = Field(5, ge=1, le=64, description="Scripted intruders, all spawned on the arena edge at reset.")
+    base_radius: float = Field(1.5, gt=0.0, le=20.0, description="An intruder whose centre is this close to the base centre breaches it (m).")
+    ring_radius: float = Field(6.0, gt=0.0, le=100.0, description="Area-control ring around the base (m).")
+    spawn_radius: float = Field(5.0, gt=0.0, le=100.0, description="Defenders start within this distance of the base centre, outside the base (m).")
+    max_force: float = Field(10.0, gt=0.0, le=200.0, description="Defender force at a unit command (N).")
+    max_speed: float = Field(2.5, gt=0.0, le=10.0, description="Defender speed at a unit force command (m/s); joint damping = max_force / max_speed.")
+    intruder_force: float = Field(6.0, gt=0.0, le=200.0, description="Intruder force at a unit command (N).")
+    intruder_speed: float = Field(1.5, gt=0.0, le=10.0, description="Intruder top speed (m/s); damping = intruder_force / intruder_speed.")
+    dodge_radius: float = Field(3.0, ge=0.0, le=50.0, description="An intruder dodges the nearest defender closer than this (m).")
+    dodge_gain: float = Field(1.5, ge=0.0, le=10.0, description="Weight of the dodge against heading for the base (0: no dodging).")
+    capture_margin: float = Field(0.05, ge=0.0, le=1.0, description="Contact margin (= gap) of intruder geoms: MuJoCo lists a defender contact from this surface distance, forces start at touch (m).")
+    support_radius: float = Field(3.0, gt=0.0, le=50.0, description="Defenders this close to an intruder at its interception engage it (m).")
+    n_intruders_observed: int = Field(3, ge=1, le=32, description="Nearest intruders in play in each observation (zero-padded).")
+    n_neighbours: int = Field(3, ge=0, le=32, description="Nearest defenders in each observation (zero-padded).")
+    reward_interception: float = Field(8.0, description="To each defender in contact with an intruder at its interception.")
+    reward_support: float = Field(3.0, description="To each defender within support_radius of an intercepted intruder, when two or more are.")
+    reward_area: float = Field(0.01, description="To every defender, each step with no active intruder inside the ring.")
+    reward_ring: float = Field(-0.05, description="To every defender, each step, per active intruder inside the ring.")
+    reward_breach: float = Field(-10.0, description="To every defender when an intruder breaches the base (the episode fails).")
+
+    @model_validator(mode="after")
+    def _zones(self) -> "DefenseConfig":
+        half = self.arena_size / 2.0
+        if not self.base_radius < self.ring_radius < half:
+            raise ValueError(
+                f"need base_radius < ring_radius < arena_size / 2, got {self.base_radius}, {self.ring_radius}, {half}"
+            )
+        if not self.base_radius + 0.5 < self.spawn_radius < half:
+            raise ValueError(
+                f"spawn_radius must lie in (base_radius + 0.5, arena_size / 2), got {self.spawn_radius}"
+            )
+        return self
+
 
 class CollectionConfig(WorldConfig):
     """collection_v0: wheeled robots grip resources and bring them to a depot."""

@@ -123,6 +123,7 @@ def main() -> None:
     print(f"iso-mj benchmarks, one core, mujoco {mujoco.__version__}, numpy {np.__version__}")
     if "env" in args.sections:
         bench_env_overhead("navigation", [4, 10, 20], args.steps, args.repeats)
+        bench_env_overhead("defense", [15], args.steps, args.repeats)  # the paper's largest n
         bench_env_overhead("collection", [12], args.steps, args.repeats)  # the paper's largest n
     if "mpe" in args.sections:
         bench_against_mpe([4, 20], args.steps, args.repeats)

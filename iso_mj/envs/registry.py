@@ -6,12 +6,15 @@ from typing import Any
 
 from iso_mj.config import ConfigError, NavigationConfig, WorldConfig, load_world_config
 from iso_mj.envs.base import MujocoParallelEnv
+from iso_mj.config import DefenseConfig
+from iso_mj.envs.defense import DefenseEnv
 from iso_mj.envs.navigation import NavigationEnv
 from iso_mj.config import CollectionConfig
 from iso_mj.envs.collection import CollectionEnv
 
 WORLDS: dict[str, tuple[type[MujocoParallelEnv], type[WorldConfig]]] = {
     "navigation": (NavigationEnv, NavigationConfig),
+    "defense": (DefenseEnv, DefenseConfig),
     "collection": (CollectionEnv, CollectionConfig),
 }
 
