@@ -308,3 +308,76 @@ def train_command(
                     ("tsr", "acr", "ce", "cs", "intent_accuracy", "env_steps_per_s")))
     console.print(table)
     console.print(f"results in {out} (checkpoint {summary['checkpoint']})")
+
+
+# --------------------------------------------------------------------------- replays (Rerun)
+
+
+@app.command("record")
+def record_command(
+    scenario: str = typer.Option("navigation", "--scenario", "-s", help="World: navigation (and any world in the registry)."),
+    agents: int = typer.Option(4, "--agents", "-n", help="Number of robots."),
+    policy: str = typer.Option("heuristic", "--policy", "-p", help="heuristic | random | noisy[:EPS] | PATH to a training checkpoint"),
+    episodes: int = typer.Option(2, "--episodes", "-e", min=1, help="Episodes to record."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the first episode (episode k uses seed + k)."),
+    out: str = typer.Option("replay.rrd", "--out", "-o", help="The .rrd file to write (its folder must exist)."),
+    overrides: list[str] = typer.Option(None, "--set", help="Config override key=value (repeatable)."),
+) -> None:
+    """Record episodes of a policy to a Rerun replay (.rrd), off-screen: scene meshes, poses,
+    trails, targets, events, rewards and true (and, for a checkpoint, predicted) intents."""
+    from iso_mj.config import ConfigError
+    from iso_mj.envs import make_env
+
+    try:
+        env = make_env(scenario, n_agents=agents, seed=seed, **parse_overrides(overrides))
+        act = _record_policy(policy, env)
+        from iso_mj.viz.rerun import ReplayRecorder, record_episodes
+
+        recorder = ReplayRecorder(out, env)
+    except (ConfigError, ValueError, OSError, RuntimeError) as error:
+        _fail(error)
+    with recorder:
+        stats = record_episodes(recorder, env, act, episodes, seed)
+    success = sum(s.get("success", 0.0) for s in stats)
+    console.print(
+        f"wrote {recorder.path} ({env.name}, {agents} robots, {policy} policy, {episodes} episodes, "
+        f"{recorder.step} env steps, {success:.0f} successful)"
+    )
+    console.print(f"open it with: iso-mj replay {recorder.path}   (or: rerun {recorder.path} on a machine with a display)")
+
+
+def _record_policy(spec: str, env):
+    """heuristic / random / noisy / a checkpoint path, through the runner's resolver when it is there."""
+    try:
+        from iso_mj.experiment.policies import resolve_policy
+    except ImportError:
+        from iso_mj.envs.heuristics import heuristic_for, random_policy
+
+        if spec == "heuristic":
+            return heuristic_for(env.world_name)
+        if spec == "random":
+            return random_policy
+        raise ValueError(f"policy {spec!r}: checkpoint policies need iso_mj.experiment (heuristic and random work)")
+    return resolve_policy(spec, env)
+
+
+@app.command("replay")
+def replay_command(
+    file: str = typer.Argument(..., help="A .rrd replay written by `iso-mj record` or `iso-mj train`."),
+) -> None:
+    """Open a replay in the Rerun viewer where one can run; otherwise say how to open it."""
+    import subprocess
+    from pathlib import Path
+
+    from iso_mj.viz.rerun import viewer_command
+
+    path = Path(file)
+    if not path.is_file():
+        _fail(FileNotFoundError(f"no replay file at {file!r}"))
+    command = viewer_command(path)
+    if command is None:
+        console.print(f"no viewer can run here (no display, or no `rerun` binary); to look at {path}:")
+        console.print(f"  rerun {path}        on a machine with a display (pip install rerun-sdk)")
+        return
+    subprocess.Popen(command, start_new_session=True)
+    console.print(f"opened {path} in the Rerun viewer ({command[0]})")
