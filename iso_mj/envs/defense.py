@@ -158,6 +158,10 @@ class DefenseEnv(MujocoParallelEnv[DefenseConfig]):
         ])
         self._no_hits = np.zeros(n, dtype=np.int64)
         self._never = np.zeros(n, dtype=bool)
+        # The config values of the per-step path as plain floats, read once.
+        self._dodge = (cfg.dodge_gain, cfg.dodge_radius)
+        self._zones = (cfg.ring_radius, cfg.base_radius)
+        self._area_rewards = np.full(n, cfg.reward_area)
         return world
 
     def _make_action_space(self) -> gymnasium.spaces.Box:
@@ -226,17 +230,16 @@ class DefenseEnv(MujocoParallelEnv[DefenseConfig]):
 
     def _intruder_commands(self) -> None:
         """Write the scripted intruders' force commands (the spec table's rule) into ctrl."""
-        cfg = self.config
+        gain, radius = self._dodge
         q = self._z[self._intruders]
         to_base = self._base_distance[self._intruders]  # inf out of play: a zero command
         to_defenders = self._dist[:, self._intruders]  # (n, m), inf out of play
-        radius = cfg.dodge_radius
-        if cfg.dodge_gain == 0.0 or not to_defenders.min() < radius:  # the common case: nobody near
+        if gain == 0.0 or not to_defenders.min() < radius:  # the common case: nobody near
             np.divide(q, -to_base, out=self._ctrl_z)  # the unit vector to the base
             return
         gap = to_defenders.min(axis=0)
         away = self._rel[to_defenders.argmin(axis=0), self._intruders.start + np.arange(len(q))]  # q - nearest
-        weight = (cfg.dodge_gain / radius) * np.maximum(radius - gap, 0.0) / np.maximum(gap, 1e-9)
+        weight = (gain / radius) * np.maximum(radius - gap, 0.0) / np.maximum(gap, 1e-9)
         # (1 +- 1j) * away: away plus its perpendicular on the side facing the base.
         turn = np.where((away * np.conj(q)).imag >= 0.0, 1.0 + 1.0j, 1.0 - 1.0j)
         desired = q / -to_base + weight * turn * away
@@ -244,9 +247,8 @@ class DefenseEnv(MujocoParallelEnv[DefenseConfig]):
         self._ctrl_z[:] = desired
 
     def _after_physics(self) -> StepOutcome:
-        cfg, n = self.config, self._n
         self._refresh()
-        rewards = np.full(n, cfg.reward_area)
+        rewards = self._area_rewards.copy()
         events = {"interceptions": 0.0, "joint_interceptions": 0.0, "breaches": 0.0}
         self._hits = self._no_hits
         data = self.data
@@ -256,12 +258,14 @@ class DefenseEnv(MujocoParallelEnv[DefenseConfig]):
             caught = np.flatnonzero(touch.any(axis=0))
             if len(caught):
                 self._intercept(caught, touch[:, caught], rewards, events)
+        ring, base = self._zones
         threat = self._base_distance[self._intruders]  # inf out of play
-        in_ring = np.count_nonzero(threat < cfg.ring_radius)
+        in_ring = np.count_nonzero(threat < ring)
         breach = False
-        if in_ring:
+        if in_ring:  # only then can an intruder be in the base
+            cfg = self.config
             rewards += cfg.reward_ring * in_ring - cfg.reward_area
-            breaches = np.count_nonzero(threat < cfg.base_radius)
+            breaches = np.count_nonzero(threat < base)
             if breaches:
                 breach = True
                 rewards += cfg.reward_breach
