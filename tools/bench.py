@@ -6,6 +6,8 @@
 Sections:
   env   env overhead: time per env.step / (frame_skip x time of a raw mj_step on the same
         compiled model, replaying the same controls from the same state). Goal <= 1.3.
+  rec   Rerun replay recording: env steps/s with a ReplayRecorder logging every step (poses,
+        trails, rewards, events, true intents; flushes included) over steps/s without. Goal <= 2x.
   mpe   env steps/s against PettingZoo MPE's simple_spread (package mpe2) at the same N,
         random actions, as a ratio. Goal >= 10x at N = 4 and >= 50x at N = 20.
 
@@ -113,9 +115,66 @@ def bench_against_mpe(sizes: list[int], steps: int, repeats: int) -> None:
         print(f"{n:>5} {1 / best_ours:>13,.0f} {1 / best_mpe:>12,.0f} {best_mpe / best_ours:>6.1f}x")
 
 
+def time_recorded_steps(env, actions: list[dict], steps: int, seed: int, path: str | None) -> float:
+    """Seconds per env step, with every step handed to a ReplayRecorder writing `path` (None: off).
+
+    The recorder's work (on_reset, on_step, its flushes and the final close) is timed with
+    the steps; resets are not, on either side."""
+    from iso_mj.viz.rerun import ReplayRecorder, true_intents
+
+    recorder = ReplayRecorder(path, env) if path else None
+    env.reset(seed=seed)
+    elapsed = 0.0
+    if recorder:
+        t0 = time.perf_counter()
+        recorder.on_reset(env)
+        elapsed += time.perf_counter() - t0
+    for k in range(steps):
+        if not env.agents:
+            env.reset(seed=seed + k)
+            t0 = time.perf_counter()
+            if recorder:
+                recorder.on_reset(env)
+            elapsed += time.perf_counter() - t0
+        step_actions = {a: actions[k % len(actions)][a] for a in env.agents}
+        t0 = time.perf_counter()
+        _, rewards, _, _, infos = env.step(step_actions)
+        if recorder:
+            recorder.on_step(env, rewards, infos, {"intent_true": true_intents(env, infos)})
+        elapsed += time.perf_counter() - t0
+    if recorder:
+        t0 = time.perf_counter()
+        recorder.close()
+        elapsed += time.perf_counter() - t0
+    return elapsed / steps
+
+
+def bench_recording(cases: list[tuple[str, int]], steps: int, repeats: int) -> None:
+    import tempfile
+
+    from iso_mj.envs import WORLDS
+
+    os.environ["RERUN"] = "on"  # the recorder refuses to run with Rerun logging switched off
+    print("\n## Rerun replay recording: env steps/s with every step recorded vs not, random actions; goal <= 2x")
+    print(f"{'world':>11} {'n':>4} {'off steps/s':>12} {'on steps/s':>11} {'cost':>6} {'MB/1k steps':>12}")
+    with tempfile.TemporaryDirectory() as folder:
+        for world, n in cases:
+            if world not in WORLDS:
+                continue
+            env = make_env(world, n_agents=n, seed=0)
+            actions = random_action_dicts(env, 256, seed=n)
+            path = os.path.join(folder, f"{world}.rrd")
+            best_off, best_on = np.inf, np.inf
+            for r in range(repeats):
+                best_off = min(best_off, time_recorded_steps(env, actions, steps, seed=r, path=None))
+                best_on = min(best_on, time_recorded_steps(env, actions, steps, seed=r, path=path))
+            size = os.path.getsize(path) / 1e6 * 1000 / steps
+            print(f"{world:>11} {n:>4} {1 / best_off:>12,.0f} {1 / best_on:>11,.0f} {best_on / best_off:>5.2f}x {size:>12.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("sections", nargs="*", default=["env", "mpe"], help="env, mpe")
+    parser.add_argument("sections", nargs="*", default=["env", "rec", "mpe"], help="env, rec, mpe")
     parser.add_argument("--steps", type=int, default=2000, help="env steps per measurement")
     parser.add_argument("--repeats", type=int, default=3, help="interleaved rounds; the best is kept")
     args = parser.parse_args()
@@ -125,6 +184,8 @@ def main() -> None:
         bench_env_overhead("navigation", [4, 10, 20], args.steps, args.repeats)
         bench_env_overhead("defense", [15], args.steps, args.repeats)  # the paper's largest n
         bench_env_overhead("collection", [12], args.steps, args.repeats)  # the paper's largest n
+    if "rec" in args.sections:
+        bench_recording([("navigation", 10), ("collection", 12), ("defense", 15)], args.steps, args.repeats)
     if "mpe" in args.sections:
         bench_against_mpe([4, 20], args.steps, args.repeats)
 
