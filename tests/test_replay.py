@@ -255,3 +255,21 @@ def test_cli_record_and_replay(tmp_path):
     assert result.exit_code == 2 and "no replay file" in result.output
     result = runner.invoke(app, ["replay", str(out)], env={"DISPLAY": "", "WAYLAND_DISPLAY": ""})
     assert result.exit_code == 0 and f"rerun {out}" in result.output
+
+
+def test_training_log_is_a_runner_subscriber(tmp_path):
+    log = viz.TrainingLog(tmp_path / "train.rrd")
+    log.on_train_step({"env_steps": 10, "metrics": {"agea/phi": -1.5, "loss": 0.3}, "steps_per_s": 100.0})
+    for k, tsr in enumerate((0.2, 0.6)):
+        log.on_eval({"env_steps": 100 * (k + 1), "tsr": tsr, "acr": -3.0, "intent_accuracy": None,
+                     "agea/weight/agent_3": 0.25, "eval": k + 1})
+    log.on_end({})
+    chunks = viz.read_replay(tmp_path / "train.rrd")
+    for name in ("eval/tsr", "eval/acr", "agea/weight/agent_3", "agea/phi", "train/loss"):
+        assert f"/{name}" in chunks, sorted(chunks)
+    assert "/intent/accuracy" not in chunks  # None is left out
+    rows = []
+    for chunk in chunks["/eval/tsr"]:
+        batch = chunk.to_record_batch()
+        rows += zip(batch.column("env_steps").to_pylist(), batch.column("Scalars:scalars").to_pylist())
+    assert sorted(rows) == [(100, [0.2]), (200, [0.6])]

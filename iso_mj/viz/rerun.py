@@ -28,6 +28,9 @@ Timelines: `step` (env steps since the recording began, over all its episodes) a
 `episode` (the episode's index). The state after a reset is logged at the step count
 so far, so it shares its `step` with the last frame of the episode before it.
 
+`TrainingLog` is the runner's subscriber for training scalars (eval/tsr, eval/acr,
+intent/accuracy, agea/...) on an `env_steps` timeline, in an .rrd of their own.
+
 Per-step data is buffered in numpy and sent as columns (`send_columns`) every
 `flush_every` steps (or `flush_seconds`), at each episode's end and on close, then
 flushed to the file: a recording killed mid-way leaves a readable file up to its last
@@ -851,3 +854,63 @@ def read_replay(path: str | os.PathLike) -> dict[str, list]:
     for chunk in RrdReader(str(path)).stream().to_chunks():
         out.setdefault(chunk.entity_path, []).append(chunk)
     return out
+
+
+# --------------------------------------------------------------------------- training scalars
+
+
+# Eval record keys of the runner -> metric names (others with a "/" pass as they are).
+EVAL_NAMES = {"tsr": "eval/tsr", "acr": "eval/acr", "intent_accuracy": "intent/accuracy", "mean_length": "eval/mean_length"}
+
+
+class TrainingLog:
+    """A runner subscriber (the runner's Callback hooks, duck-typed) writing training scalars to
+    an .rrd: each evaluation's TSR, ACR, intention accuracy and the learner's metrics
+    (`agea/weight/agent_3`, `agea/phi`, ...) on an `env_steps` timeline. Learners never see it."""
+
+    def __init__(self, path: str | os.PathLike, *, application_id: str = "iso-mj", every_s: float = 5.0):
+        self.path = check_output_path(path)
+        self.rec = rr.RecordingStream(application_id)
+        if not self.rec.is_enabled():
+            raise RuntimeError(f"Rerun logging is switched off (RERUN=off), so {str(self.path)!r} would stay empty")
+        self.rec.set_log_tick_enabled(False)
+        self.rec.set_log_time_enabled(False)
+        self.rec.save(str(self.path))
+        self.every_s, self._last = every_s, 0.0
+        self._closed = False
+
+    def log_metrics(self, metrics: Mapping[str, Any], step: int, timeline: str = "env_steps") -> None:
+        self.rec.set_time(timeline, sequence=int(step))
+        for name, value in metrics.items():
+            if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool) and np.isfinite(value):
+                self.rec.log(name.strip("/"), rr.Scalars(float(value)))
+
+    @staticmethod
+    def _names(record: Mapping[str, Any]) -> dict[str, Any]:
+        out = {EVAL_NAMES[k]: v for k, v in record.items() if k in EVAL_NAMES}
+        out.update({k: v for k, v in record.items() if "/" in k})
+        return out
+
+    def on_start(self, info: dict) -> None: ...
+
+    def on_episode(self, record: dict) -> None: ...
+
+    def on_train_step(self, info: dict) -> None:
+        now = time.monotonic()
+        if now - self._last >= self.every_s and info.get("metrics"):
+            self._last = now
+            metrics = {k if "/" in k else f"train/{k}": v for k, v in info["metrics"].items()}
+            self.log_metrics({**metrics, "train/steps_per_s": info.get("steps_per_s")}, info["env_steps"])
+
+    def on_eval(self, record: dict) -> None:
+        self.log_metrics(self._names(record), record["env_steps"])
+        self.rec.flush()
+
+    def on_end(self, summary: dict) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if not self._closed:
+            self.rec.flush()
+            self.rec.disconnect()
+            self._closed = True
