@@ -108,7 +108,7 @@ class CollectionConfig(WorldConfig):
     light_radius: float = Field(0.2, gt=0.05, le=1.0, description="Radius of a light resource cylinder (m).")
     light_mass: float = Field(1.0, gt=0.0, description="Mass of a light resource (kg).")
     heavy_radius: float = Field(0.5, gt=0.05, le=2.0, description="Radius of a heavy resource cylinder (m); wide enough for two robots side by side.")
-    heavy_mass: float = Field(5.5, gt=0.0, description="Mass of a heavy resource (kg): with its friction, more than one robot's wheels can push.")
+    heavy_mass: float = Field(6.5, gt=0.0, description="Mass of a heavy resource (kg): with its friction (32 N at 6.5 kg), more than one robot's wheels can push (30 N), less than two.")
     resource_friction: float = Field(0.5, gt=0.0, le=2.0, description="Sliding friction of resources on the floor (their geoms take priority over the floor's).")
     depot_position: tuple[float, float] = Field((0.0, 0.0), description="Centre of the depot disc (m).")
     depot_radius: float = Field(2.0, gt=0.1, le=10.0, description="A resource whose centre is inside this disc is delivered (m).")

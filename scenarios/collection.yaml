@@ -11,7 +11,7 @@ n_heavy: 3
 light_radius: 0.2
 light_mass: 1.0
 heavy_radius: 0.5
-heavy_mass: 5.5
+heavy_mass: 6.5
 resource_friction: 0.5
 depot_position: [0.0, 0.0]
 depot_radius: 2.0

@@ -171,6 +171,35 @@ def test_delivery_pays_five_to_the_gripper_and_parks_the_resource():
     assert env.episode_stats["delivered"] == 1.0
 
 
+def test_intent_labels_appear_are_valid_and_a_lone_carrier_is_transport():
+    env = make_env("collection", n_agents=3)
+    _, infos = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        assert all(0 <= info["intent"] < len(env.intents) for info in infos.values())
+        *_, infos = env.step({a: int(rng.integers(6)) for a in env.agents})
+    # Robot 0 grips a light resource east of the depot and backs towards the depot with it.
+    res = FAR.copy()
+    res[5] = [4.4, -3.0]  # light
+    env.reset(seed=0)
+    env.set_layout([[3.7, -3.0], [-6.0, -6.0], [-4.5, -6.5]], [0.0, 0.0, 0.0], res)
+    for _ in range(10):
+        if env.pad_contacts()[0, 5]:
+            break
+        env.step({"robot_0": FORWARD, "robot_1": STOP, "robot_2": STOP})
+    env.step({"robot_0": GRIP, "robot_1": STOP, "robot_2": STOP})
+    assert env.grip[0] == 5
+    labels = []
+    for _ in range(10):
+        *_, infos = env.step({"robot_0": BACKWARD, "robot_1": STOP, "robot_2": STOP})
+        labels.append(env.intents[infos["robot_0"]["intent"]])
+    assert env.positions[0][0] < 3.4 and env.grip[0] == 5  # it really carried the resource back
+    assert labels == ["Transport"] * 10, labels
+    env_off = make_env("collection", n_agents=2, intent_labels=False)
+    _, infos = env_off.reset(seed=0)
+    assert "intent" not in infos["robot_0"]
+
+
 def _snapshot(env):
     d = env.data
     return d.qpos.copy(), d.qvel.copy(), d.eq_active.copy(), d.time, env.step_count, env.grip.copy()

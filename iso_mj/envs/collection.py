@@ -6,10 +6,10 @@
 | Agents | `robot_0` ... `robot_{n-1}`, n >= 1 (the paper uses 6, 8, 10, 12) |
 | Arena | `arena_size` square (15 m), four walls, a depot disc (`depot_radius` 2 m, visual mocap marker `depot_0`) at `depot_position` |
 | Robots | `agents/diff_drive.xml`: 4.5 kg box chassis on a free joint, two motor-driven wheels (r = 0.08 m) with floor friction, two frictionless casters, a front `gripper` pad; top speed about 1.5 m/s |
-| Resources | `n_resources` (10) free cylinders `resource_<r>` on the floor, placed at random each reset; the first `n_heavy` (3) are heavy: `heavy_radius` 0.5 m, `heavy_mass` 5.5 kg, the others `light_radius` 0.2 m, `light_mass` 1 kg; sliding friction `resource_friction` (0.5) |
+| Resources | `n_resources` (10) free cylinders `resource_<r>` on the floor, placed at random each reset; the first `n_heavy` (3) are heavy: `heavy_radius` 0.5 m, `heavy_mass` 6.5 kg, the others `light_radius` 0.2 m, `light_mass` 1 kg; sliding friction `resource_friction` (0.5) |
 | Actions | `Discrete(6)`: 0 stop, 1 forward, 2 backward (both wheels at `drive_torque`), 3 turn left, 4 turn right (wheels at -/+ `turn_torque`), 5 grip/release toggle (wheels idle) |
-| Gripping | one `weld` equality `grip_<i>_<r>` per (robot, resource) pair, inactive in the MJCF. Grip (action 5 while not gripping) switches on the weld of a resource that the robot's `gripper` pad touches (a MuJoCo contact; the pad has a 3 cm detection margin that exerts no force), with its relative pose set to the current one so nothing jumps; action 5 while gripping switches it off |
-| Heavy | one robot's wheels (at most 2 x 1.2 N m / 0.08 m = 30 N at stall, less in practice) cannot overcome a heavy resource's floor friction (0.5 x 5.5 kg x g = 27 N): alone it moves it by millimetres; two robots carry it at about 0.5 m/s (tests/test_collection.py checks both) |
+| Gripping | one `weld` equality `grip_<i>_<r>` per (robot, resource) pair, inactive in the MJCF. Grip (action 5 while not gripping) switches on the weld of a resource that the robot's `gripper` pad touches (a MuJoCo contact; the pad has a 3 cm detection margin that exerts no force), with its relative pose set to the one the two would have at rest on the floor where they are (the robot's position and yaw with the rest height and tilt measured once from the physics at build, the resource upright): freezing a passing chassis pitch would leave the welded robot resting on the resource with its wheels off the floor; action 5 while gripping switches it off |
+| Heavy | one robot's wheels (at most 2 x 1.2 N m / 0.08 m = 30 N at stall) cannot overcome a heavy resource's floor friction (0.5 x 6.5 kg x g = 32 N): alone it moves it by millimetres; two robots (60 N) carry it at about 0.5 m/s in a straight line, but cannot turn it in place (tests/test_collection.py checks the first two) |
 | Physics | timestep 0.01 s, `frame_skip` 10, so one env step is 0.1 s |
 | Observation | `Box(-2, 2, (11 + 5K + 4M,))`, float32, clipped, in blocks: own position / (size/2) (2), heading cos, sin (2), velocity / 1.5 m/s (2), yaw rate / 3 rad/s (1), gripping flag (1), gripped resource is heavy (1), depot position relative to the robot in the robot frame / size (2); for the K = `n_resources_observed` nearest undelivered resources, nearest first: relative positions in the robot frame / size (2K), heavy flags (K), robots other than this one gripping it / 2 (K), present flags (K); for the M = `n_neighbours` nearest robots: relative positions in the robot frame / size (2M), their gripping flags (M), present flags (M). Missing entries are zeros. |
 | State | `Box(-2, 2, (7n + 5R + 2,))`: robot positions / (size/2) (2n), heading cos, sin (2n), velocities / 1.5 (2n), gripping flags (n); resource positions / (size/2) (2R), heavy flags (R), delivered flags (R), number of robots gripping it / 2 (R); depot position / (size/2) (2) |
@@ -19,7 +19,7 @@
 | Truncation | after `max_steps` (600) env steps |
 | Success | every resource delivered |
 | Infos | per robot: `position`, `velocity` (2,), `heading` (yaw, rad), `grip` (index of the gripped resource, -1 for none), `nearest_distance` (to the nearest other robot, inf when alone); shared arrays: `resource_positions` (R, 2), `delivered` (R,), `heavy` (R,), `depot` (2,) |
-| Intents | Collect, Transport, Cooperate, Explore |
+| Intents | Collect, Transport, Cooperate, Explore; with `intent_labels`, `infos[agent]["intent"]` is the online rule label (`iso_mj.intent.rules.CollectionLabeller`, an index into `env.intents`) |
 
 Bump the version when rewards, observations or dynamics change: results depend on it.
 """
@@ -35,6 +35,7 @@ from dm_control import mjcf
 
 from iso_mj.config import CollectionConfig
 from iso_mj.envs.base import MujocoParallelEnv, StepOutcome
+from iso_mj.intent.rules import COLLECTION_INTENTS, CollectionLabeller, CollectionParams
 from iso_mj.resources import agent_xml
 from iso_mj.sim import (
     KIND_RESOURCE,
@@ -109,7 +110,7 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
 
     world_name = "collection"
     version = 0
-    intents = ("Collect", "Transport", "Cooperate", "Explore")
+    intents = COLLECTION_INTENTS  # ("Collect", "Transport", "Cooperate", "Explore")
 
     # ------------------------------------------------------------------ build
 
@@ -198,6 +199,8 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         self._rows = np.arange(n)[:, None]
         self._step_rewards = np.full(n, cfg.reward_step)
         self._eye = np.eye(n, dtype=bool)
+        self._measure_rest_pose(model, n)
+        self._labeller = CollectionLabeller(n, CollectionParams(d_coop=cfg.d_coop))
         return world
 
     def _make_action_space(self) -> gymnasium.spaces.Discrete:
@@ -226,6 +229,7 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         )
         yaws = rng.uniform(-np.pi, np.pi, n)
         self._place(starts, yaws, resources)
+        self._labeller.reset()
 
     def set_layout(self, starts: np.ndarray, yaws: np.ndarray, resources: np.ndarray) -> None:
         """Place robots (positions, yaws) and resources by hand, at rest, nothing gripped or
@@ -299,18 +303,28 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         return out
 
     def _weld(self, i: int, r: int) -> None:
-        """Switch on weld (robot i, resource r) at the bodies' current relative pose."""
+        """Switch on weld (robot i, resource r) at the pose the two would have at rest on the
+        floor: the robot's current position and yaw with its rest height and pitch, the
+        resource upright on the floor where it is now. Freezing the current pose instead
+        would also freeze a passing pitch (the chassis rocks by ~0.03 rad when it drives or
+        brakes), and the welded pair, resting on the resource, would lift the wheels."""
         robot = self.data.qpos[self._robot_q].reshape(self._n, QPOS_PER_ROBOT)[i]
         res = self.data.qpos[self._res_q].reshape(-1, QPOS_PER_RESOURCE)[r]
-        q1 = robot[3:7] / np.linalg.norm(robot[3:7])
+        cos, sin = self.cos_sin[i]
+        yaw = np.arctan2(sin, cos)
+        q1 = np.empty(4)
+        mujoco.mju_mulQuat(q1, np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]), self._rest_tilt)
         q1_inv = np.empty(4)
         mujoco.mju_negQuat(q1_inv, q1)
         offset = np.empty(3)
         mujoco.mju_rotVecQuat(offset, CHASSIS_OFFSET, q1)
-        chassis = robot[0:3] + offset
+        chassis = np.array([robot[0], robot[1], self._rest_height]) + offset
+        w, z = res[3], res[6]
+        res_yaw = 2.0 * np.arctan2(z, w)  # an upright resource: its yaw only
+        res_quat = np.array([np.cos(res_yaw / 2), 0.0, 0.0, np.sin(res_yaw / 2)])
         relpos, relquat = np.empty(3), np.empty(4)
-        mujoco.mju_rotVecQuat(relpos, res[0:3] - chassis, q1_inv)
-        mujoco.mju_mulQuat(relquat, q1_inv, res[3:7] / np.linalg.norm(res[3:7]))
+        mujoco.mju_rotVecQuat(relpos, np.array([res[0], res[1], RESOURCE_HALF_HEIGHT]) - chassis, q1_inv)
+        mujoco.mju_mulQuat(relquat, q1_inv, res_quat)
         eq = self._eq_ids[i, r]
         # Weld data: anchor (3), relative position of body2 in body1's frame (3), relative
         # quaternion (4), torque scale (1).
@@ -320,6 +334,30 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         self.model.eq_data[eq, 10] = 1.0
         self.data.eq_active[eq] = 1
         self.grip[i] = r
+
+    def _measure_rest_pose(self, model: mujoco.MjModel, n: int) -> None:
+        """The height and tilt (quaternion, yaw removed) of a robot at rest on the floor,
+        from the physics: robot 0 settles alone on a scratch MjData (the others and the
+        resources are held high above the arena, out of contact)."""
+        R = self.config.n_resources
+        data = mujoco.MjData(model)
+        robots = data.qpos[self._robot_q].reshape(n, QPOS_PER_ROBOT)
+        robots[:, 0] = 2.0 * np.arange(n)
+        robots[:, 2] = 10.0
+        robots[0, 2] = 0.0
+        robots[:, 3] = 1.0
+        res = data.qpos[self._res_q].reshape(R, QPOS_PER_RESOURCE)
+        res[:, 0] = 2.0 * np.arange(R)
+        res[:, 2] = 20.0
+        res[:, 3] = 1.0
+        mujoco.mj_step(model, data, nstep=60)
+        quat = robots[0, 3:7] / np.linalg.norm(robots[0, 3:7])
+        w, x, y, z = quat
+        yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        unyaw = np.array([np.cos(yaw / 2), 0.0, 0.0, -np.sin(yaw / 2)])
+        self._rest_tilt = np.empty(4)
+        mujoco.mju_mulQuat(self._rest_tilt, unyaw, quat)
+        self._rest_height = float(robots[0, 2])
 
     def _after_physics(self) -> StepOutcome:
         cfg = self.config
@@ -455,6 +493,14 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
             }
             for i in range(self._n)
         ]
+
+    def _label_intents(self) -> np.ndarray:
+        # The paper's rules with proximity (iso_mj.intent.rules): Collect, Transport,
+        # Cooperate, Explore.
+        return self._labeller.step(
+            self.positions, self.velocities, self.headings, self.grip, self.resource_positions,
+            self.delivered, self._live,
+        )
 
     def state(self) -> np.ndarray:
         half = self.config.arena_size / 2.0

@@ -137,36 +137,38 @@ def defense_heuristic(env: MujocoParallelEnv, lead_cap: float = 1.5, gain: float
 
 class _CollectionPlan:
     """What the collection heuristic remembers between steps: each robot's claimed resource
-    (-1 none), for a heavy one its side (+1 / -1) of the pair, and a stuck detector."""
+    (-1 none), for a heavy one its side (+1 / -1) of the pair, the direction it carries in
+    (+1 forward, -1 backward, 0 not decided), and a stuck detector."""
 
     def __init__(self, n: int, positions: np.ndarray):
         self.claim = np.full(n, -1, dtype=np.int64)
         self.side = np.zeros(n)
+        self.carry_dir = np.zeros(n)
         self.anchor = positions.copy()  # where each robot was when it last made progress
-        self.still = np.zeros(n, dtype=np.int64)  # steps since then
+        self.still = np.zeros(n, dtype=np.int64)  # steps of trying to drive since then
         self.escape = np.zeros(n, dtype=np.int64)  # steps of backing off left
+        self.escape_dir = np.ones(n)  # the drive direction that got stuck (+1 / -1)
 
 
 _collection_plans: "weakref.WeakKeyDictionary[MujocoParallelEnv, _CollectionPlan]" = weakref.WeakKeyDictionary()
 
+PAD_REACH = 0.28  # robot centre to the front of its gripper pad (agents/diff_drive.xml)
+PAIR_OFFSET = 0.26  # the two robots of a heavy pair sit this far either side of its axis
 
-def _wrap(angle: np.ndarray) -> np.ndarray:
+
+def _wrap(angle):
     return (angle + np.pi) % (2.0 * np.pi) - np.pi
-
-
-def _turn_or_forward(error: np.ndarray, tolerance: np.ndarray) -> np.ndarray:
-    """Discrete actions from heading errors: turn in place until within tolerance, then forward."""
-    from iso_mj.envs.collection import FORWARD, LEFT, RIGHT
-
-    return np.where(np.abs(error) > tolerance, np.where(error > 0, LEFT, RIGHT), FORWARD)
 
 
 def _claim_resources(env, plan: _CollectionPlan) -> None:
     """Greedy nearest assignment of free robots: one per light resource, two per heavy one
-    (a heavy resource that already has one robot goes first, so nobody waits long)."""
+    (a heavy resource that already has one robot goes first, so nobody waits long). The
+    robots of a pair take opposite sides of the resource's axis to the depot."""
     n, R = env.n_agents, env.config.n_resources
     plan.claim[env.grip >= 0] = env.grip[env.grip >= 0]
-    plan.claim[(plan.claim >= 0) & env.delivered[np.maximum(plan.claim, 0)]] = -1
+    done = (plan.claim >= 0) & env.delivered[np.maximum(plan.claim, 0)]
+    plan.claim[done] = -1
+    plan.carry_dir[plan.claim < 0] = 0.0
     free = np.flatnonzero(plan.claim < 0)
     if not len(free):
         return
@@ -194,10 +196,10 @@ def _claim_resources(env, plan: _CollectionPlan) -> None:
         cost = np.delete(cost, k, axis=0)
 
 
-def _avoiding(env, plan: _CollectionPlan, travel: np.ndarray, targets: np.ndarray, influence: float = 0.7) -> np.ndarray:
-    """Directions (n, 2) to `targets` bent away from other robots and resources, for the
-    robots in `travel` (the rest are ignored): a robot ignores the robots that share its
-    claim and the resource it claims or carries."""
+def _avoiding(env, plan: _CollectionPlan, targets: np.ndarray, ignore_claim: np.ndarray, influence: float = 0.7):
+    """Directions (n, 2) to `targets` bent away from other robots and resources. A robot
+    ignores its pair partner, and the resource it carries or (where `ignore_claim`) claims.
+    Robots that carry nothing also keep clear of carrying robots (right of way)."""
     from iso_mj.envs.collection import ROBOT_RADIUS
 
     pos, res = env.positions, env.resource_positions
@@ -205,37 +207,42 @@ def _avoiding(env, plan: _CollectionPlan, travel: np.ndarray, targets: np.ndarra
     desired = to_target / np.maximum(np.hypot(to_target[:, 0:1], to_target[:, 1:2]), 1e-6)
     claim = plan.claim
 
-    def push(away: np.ndarray, gap: np.ndarray) -> np.ndarray:
-        strength = np.clip((influence - gap) / influence, 0.0, None) ** 2
+    def push(away: np.ndarray, gap: np.ndarray, reach: np.ndarray | float) -> np.ndarray:
+        strength = np.clip((reach - gap) / reach, 0.0, None) ** 2
         unit = away / np.maximum(np.hypot(away[..., 0:1], away[..., 1:2]), 1e-6)
         tangent = np.stack([-unit[..., 1], unit[..., 0]], axis=-1)
         return ((2.0 * unit + tangent) * strength[..., None]).sum(axis=1)
 
+    carrying = env.grip >= 0
     away = pos[:, None, :] - pos[None, :, :]
     gap = np.hypot(away[..., 0], away[..., 1]) - 2.0 * ROBOT_RADIUS
     gap[(claim[:, None] == claim[None, :]) & (claim[:, None] >= 0)] = np.inf
     np.fill_diagonal(gap, np.inf)
-    desired += push(away, gap)
+    reach = np.where(~carrying[:, None] & carrying[None, :], 2.0 * influence, influence)
+    desired += push(away, gap, reach)
     away = pos[:, None, :] - res[None, :, :]
     gap = np.hypot(away[..., 0], away[..., 1]) - env.resource_radii[None, :] - ROBOT_RADIUS
     gap[:, env.delivered] = np.inf
-    mine = claim >= 0
+    mine = (carrying | ignore_claim) & (claim >= 0)
     gap[np.flatnonzero(mine), claim[mine]] = np.inf
-    desired += push(away, gap)
+    desired += push(away, gap, influence)
     return desired
 
 
 def collection_heuristic(env: MujocoParallelEnv) -> dict:
     """Collect-and-deliver for collection_v0.
 
-    Robots claim the nearest unclaimed resource (light ones alone, heavy ones in pairs),
-    drive round it to a standby point behind it (on the far side from the depot; the two
-    robots of a heavy resource side by side), face it, drive in until the gripper pad
-    touches, grip, and drive to the depot (a robot gripping a heavy resource waits for its
-    partner). The env releases a resource when it is delivered. Travel bends away from
-    other robots and resources; a robot that makes no progress for a while backs off.
+    Robots claim the nearest unclaimed resource (light ones alone, heavy ones in pairs).
+    A light resource: drive at it, grip when the pad touches, then drive to the depot
+    forwards or backwards, whichever needs less turning (a loaded robot turns slowly).
+    A heavy resource: both robots of the pair dock side by side on its depot side, facing
+    it (a standby point, then straight in), grip, and pull it backwards to the depot; a
+    welded pair cannot turn in place, so it steers by letting one robot drive while the
+    other stops. The env releases a resource as soon as its centre is in the depot.
+    Travel bends away from robots and resources, and robots that carry nothing give
+    carrying ones a wide berth; a robot that drives without getting anywhere backs off.
     """
-    from iso_mj.envs.collection import BACKWARD, GRIP, LEFT, STOP
+    from iso_mj.envs.collection import BACKWARD, FORWARD, GRIP, LEFT, RIGHT, STOP
 
     n = env.n_agents
     plan = _collection_plans.get(env)
@@ -243,77 +250,145 @@ def collection_heuristic(env: MujocoParallelEnv) -> dict:
         plan = _collection_plans[env] = _CollectionPlan(n, env.positions)
     _claim_resources(env, plan)
     touching = env.pad_contacts()
-    headings = env.headings
-    counts = np.bincount(env.grip[env.grip >= 0], minlength=env.config.n_resources)
+    pos, headings, grip, heavy = env.positions, env.headings, env.grip, env.heavy
+    counts = np.bincount(grip[grip >= 0], minlength=env.config.n_resources)
     actions = np.full(n, STOP, dtype=np.int64)
     travel = np.zeros(n, dtype=bool)  # steered with avoidance towards targets[i]
     aim = np.zeros(n, dtype=bool)  # turned to face targets[i] exactly (docking)
-    targets = env.positions.copy()
+    ignore_claim = np.zeros(n, dtype=bool)
+    reverse = np.zeros(n, dtype=bool)  # drive backwards (the tail faces the target)
+    targets = pos.copy()
     tolerance = np.full(n, 0.3)
     for i in range(n):
-        r, pos, heading = plan.claim[i], env.positions[i], headings[i]
+        r, heading = plan.claim[i], headings[i]
         if r < 0:
             continue
-        centre = env.resource_positions[r]
-        if env.grip[i] == r:
-            if env.heavy[r] and counts[r] < 2:
-                continue  # wait for the partner
-            if env.heavy[r]:
-                # Both robots of the pair steer by the resource's bearing to the depot: their
-                # headings are equal (welded), so they take the same action.
-                aim[i], targets[i], tolerance[i] = True, pos + (env.depot - centre), 0.3
-            else:
-                travel[i], targets[i], tolerance[i] = True, env.depot + (pos - centre), 0.25
+        centre, radius = env.resource_positions[r], env.resource_radii[r]
+        to_depot = env.depot - centre
+        u = to_depot / max(np.hypot(to_depot[0], to_depot[1]), 1e-6)
+        if grip[i] == r:
+            if plan.carry_dir[i] == 0.0:
+                facing = np.cos(heading) * u[0] + np.sin(heading) * u[1]
+                plan.carry_dir[i] = 1.0 if facing >= 0 else -1.0
+            if heavy[r]:
+                if counts[r] >= 2:
+                    j = np.flatnonzero((grip == r) & (np.arange(n) != i))[0]
+                    if i > j and abs(_wrap(headings[i] - headings[j])) > 0.12:
+                        actions[i] = GRIP  # welded out of line (it got pushed): let go, dock again
+                        continue
+                    actions[i] = _pair_action(pos[i], pos[j], headings[i], headings[j], u, plan.carry_dir[i])
+                continue
+            travel[i], targets[i], tolerance[i] = True, env.depot + (pos[i] - centre), 0.3
+            reverse[i] = plan.carry_dir[i] < 0
             continue
-        radius = env.resource_radii[r]
-        u = env.depot - centre
-        u /= max(np.hypot(u[0], u[1]), 1e-6)
+        if not heavy[r]:
+            # Light: straight at it (its own resource does not repel), grip on touch.
+            if touching[i, r]:
+                actions[i] = GRIP
+                continue
+            travel[i], targets[i], ignore_claim[i] = True, centre, True
+            tolerance[i] = 0.3 if np.hypot(*(centre - pos[i])) > radius + 0.8 else 0.2
+            continue
+        # Heavy: dock on the depot side, facing away from the depot, beside the partner.
+        # The second robot lines up with the first one's heading: a welded pair with
+        # axles out of parallel drags its wheels sideways.
+        partner = np.flatnonzero((grip == r) & (np.arange(n) != i))
+        back = -u
         perp = np.array([-u[1], u[0]])
-        offset = 0.26 * plan.side[i] if env.heavy[r] else 0.0
+        offset = PAIR_OFFSET * plan.side[i]
         surface = np.sqrt(radius**2 - offset**2)
-        facing = np.cos(heading) * u[0] + np.sin(heading) * u[1]
-        if touching[i, r] and facing > 0.85:
+        if len(partner):
+            j = partner[0]
+            back = np.array([np.cos(headings[j]), np.sin(headings[j])])
+            lateral = np.array([-back[1], back[0]])
+            if (pos[i] - pos[j]) @ lateral < 0:
+                lateral = -lateral
+            dock = pos[j] + lateral * 2.0 * PAIR_OFFSET
+            lane_dir = -back
+        else:
+            dock = centre + perp * offset + u * (surface + PAD_REACH)
+            lane_dir = u
+        facing = np.cos(heading) * back[0] + np.sin(heading) * back[1]
+        aligned = facing > (np.cos(0.05) if len(partner) else 0.9)
+        if touching[i, r] and aligned:
             actions[i] = GRIP
             continue
-        rel = pos - centre - perp * offset
-        along, across = rel @ u, rel @ perp
-        if along < -surface - 0.2 and abs(across) < 0.12 and facing > 0.9:
-            # In the corridor behind the resource, facing it: drive in to the pad contact.
-            aim[i], targets[i], tolerance[i] = True, centre + perp * offset - u * surface, 0.15
+        rel = pos[i] - dock
+        lane_perp = np.array([-lane_dir[1], lane_dir[0]])
+        along, across = rel @ lane_dir, rel @ lane_perp
+        if -0.1 < along < 0.9 and abs(across) < 0.1 and facing > 0.97:
+            # In the lane in front of its dock, facing it: drive straight in to the pad
+            # contact (the second robot of a pair keeps the first one's heading exactly).
+            goal = pos[i] + back if len(partner) else dock + back * 0.5
+            aim[i], targets[i], tolerance[i] = True, goal, 0.04
             continue
-        standby = centre + perp * offset - u * (surface + 0.7)
-        if touching[i, r] or (along > -surface - 0.2 and np.hypot(along, across) < radius + 0.45):
-            actions[i] = BACKWARD  # too close on the wrong side: back off first
+        standby = dock + lane_dir * 0.6
+        near_resource = np.hypot(*(pos[i] - centre)) < radius + PAD_REACH + 0.15
+        if touching[i, r] or (near_resource and along < 0.15):
+            actions[i] = BACKWARD  # too close, not lined up: back off first
             continue
-        if along > -surface - 0.3:
-            # On the depot side or beside it: go round on this robot's side first.
-            side = np.sign(across) if abs(across) > 1e-3 else 1.0
-            travel[i], targets[i] = True, centre + perp * side * (radius + 0.9) - u * (surface + 0.6)
-        elif np.hypot(*(standby - pos)) > 0.2:
+        if np.hypot(*(standby - pos[i])) > 0.15:
             travel[i], targets[i] = True, standby
+            tolerance[i] = 0.3 if np.hypot(*(standby - pos[i])) > 0.8 else 0.2
         else:
-            aim[i], targets[i], tolerance[i] = True, pos + u, 0.12
+            aim[i], targets[i], tolerance[i] = True, pos[i] + back, 0.05
     if travel.any() or aim.any():
-        direction = targets - env.positions
+        direction = targets - pos
         if travel.any():
-            direction = np.where(travel[:, None], _avoiding(env, plan, travel, targets), direction)
+            direction = np.where(travel[:, None], _avoiding(env, plan, targets, ignore_claim), direction)
+        direction = np.where(reverse[:, None], -direction, direction)
         error = _wrap(np.arctan2(direction[:, 1], direction[:, 0]) - headings)
+        drive = np.where(reverse, BACKWARD, FORWARD)
+        chosen = np.where(np.abs(error) > tolerance, np.where(error > 0, LEFT, RIGHT), drive)
         moving = travel | aim
-        actions[moving] = _turn_or_forward(error, tolerance)[moving]
-    # Stuck detector: a robot trying to move that has not got 0.3 m from where it was
-    # 25 steps ago backs off for a few steps.
-    trying = (actions != STOP) & (actions != GRIP) & ~((env.grip >= 0) & env.heavy[np.maximum(env.grip, 0)])
-    moved = np.hypot(*(env.positions - plan.anchor).T) > 0.3
-    plan.anchor[moved | ~trying] = env.positions[moved | ~trying]
-    plan.still = np.where(moved | ~trying, 0, plan.still + 1)
-    stuck = plan.still > 25
-    plan.escape[stuck] = 8
-    plan.still[stuck] = 0
-    escaping = plan.escape > 0
-    actions[escaping] = np.where(plan.escape[escaping] > 3, BACKWARD, LEFT)
-    plan.escape[escaping] -= 1
+        actions[moving] = chosen[moving]
+    _unstick(env, plan, actions)
     live = env.live
     return {agent: int(actions[i]) for i, agent in enumerate(env.possible_agents) if live[i]}
+
+
+def _pair_action(position, partner, heading, partner_heading, u, carry_dir) -> int:
+    """One robot's action in a welded heavy pair that should move along `u`: both drive
+    when the pair's motion (from the mean of its two headings, so both robots agree)
+    points along u; to turn, only the robot on the outside of the turn drives."""
+    from iso_mj.envs.collection import BACKWARD, FORWARD, STOP
+
+    pair = np.arctan2(np.sin(heading) + np.sin(partner_heading), np.cos(heading) + np.cos(partner_heading))
+    motion = pair if carry_dir > 0 else pair + np.pi
+    error = _wrap(np.arctan2(u[1], u[0]) - motion)
+    drive = FORWARD if carry_dir > 0 else BACKWARD
+    if abs(error) < 0.15:
+        return drive
+    rel = position - partner
+    on_left = np.cos(pair) * rel[1] - np.sin(pair) * rel[0] > 0
+    # Forward, a left turn needs the right robot to drive; backward, the left one.
+    drives = (error > 0) != on_left if carry_dir > 0 else (error > 0) == on_left
+    return drive if drives else STOP
+
+
+def _unstick(env, plan: _CollectionPlan, actions: np.ndarray) -> None:
+    """Stuck detector: a robot driving (not turning, not in a welded pair) that has not got
+    0.3 m from where it was `patience` steps ago backs off the other way and turns a little."""
+    from iso_mj.envs.collection import BACKWARD, FORWARD, LEFT, RIGHT
+
+    grip = env.grip
+    in_pair = (grip >= 0) & env.heavy[np.maximum(grip, 0)]
+    driving = ((actions == FORWARD) | (actions == BACKWARD)) & ~in_pair
+    moved = np.hypot(*(env.positions - plan.anchor).T) > 0.3
+    idle = ~driving & (plan.escape == 0)
+    reset = moved | idle
+    plan.anchor[reset] = env.positions[reset]
+    plan.still = np.where(reset, 0, plan.still + driving)
+    patience = np.where(grip >= 0, 40, 25)
+    stuck = (plan.still > patience) & (plan.escape == 0)
+    plan.escape[stuck] = 10
+    plan.escape_dir[stuck] = np.where(actions[stuck] == FORWARD, 1.0, -1.0)
+    plan.still[stuck] = 0
+    escaping = plan.escape > 0
+    back = np.where(plan.escape_dir > 0, BACKWARD, FORWARD)
+    turn = np.where(np.arange(len(actions)) % 2 == 0, LEFT, RIGHT)
+    actions[escaping] = np.where(plan.escape[escaping] > 4, back[escaping], turn[escaping])
+    plan.escape[escaping] -= 1
 
 
 HEURISTICS: dict[str, Policy] = {
