@@ -17,7 +17,7 @@
 | Truncation | after `max_steps` (300) env steps |
 | Success | every intruder intercepted with no breach (the episode ends then) |
 | Infos | per defender: `position`, `velocity` (2,), `base_distance`, `nearest_intruder` (relative position (2,), zeros when none), `nearest_intruder_velocity` (relative, (2,)), `nearest_intruder_distance` (inf when none), `nearest_distance` (to the nearest other defender, inf when alone), `interceptions` (intruders it touched at their interception this step), `intruders_left` |
-| Intents | Intercept, Patrol, Support, Retreat, Hold: labelled from Tw = 20 step windows (DTW + Ward clustering, `iso_mj.intent.dtw`) over `positions`, `velocities`, `intruder_positions`, `active`; no online label in infos |
+| Intents | Intercept, Patrol, Support, Retreat, Hold: labelled from Tw = 20 step windows (DTW + Ward clustering, `iso_mj.intent.dtw`) over `positions`, `velocities`, `intruder_positions`, `active`; applied online (nearest centroid of the fitted labeller `assets/labellers/defense_v0.npz`) into `infos[agent]["intent"]` |
 | Events | `interceptions`, `joint_interceptions` (two or more defenders engaged), `breaches`, per episode |
 
 Bump the version when rewards, observations or dynamics change: results depend on it.
@@ -41,7 +41,8 @@ from dm_control import mjcf
 
 from iso_mj.config import DefenseConfig
 from iso_mj.envs.base import MujocoParallelEnv, StepOutcome
-from iso_mj.resources import agent_xml
+from iso_mj.intent.dtw import DEFENSE_INTENTS, DefenseClusterLabeller, DefenseOnlineLabeller
+from iso_mj.resources import agent_xml, asset_path
 from iso_mj.sim import (
     KIND_INTRUDER,
     PlacementError,
@@ -56,6 +57,7 @@ from iso_mj.sim import (
 BODY_RADIUS = 0.25  # defenders and intruders alike
 OBS_CLIP = 2.0
 INTRUDER_PREFIX = "intruder"
+LABELLER_FILE = "labellers/defense_v0.npz"
 
 # Positions in a row of the per-step distance order (see DefenseEnv._refresh): the base
 # sorts first, then the defender itself (distance 0), then the other defenders nearest
@@ -104,7 +106,7 @@ class DefenseEnv(MujocoParallelEnv[DefenseConfig]):
 
     world_name = "defense"
     version = 0
-    intents = ("Intercept", "Patrol", "Support", "Retreat", "Hold")
+    intents = DEFENSE_INTENTS
 
     # ------------------------------------------------------------------ build
 
@@ -117,6 +119,11 @@ class DefenseEnv(MujocoParallelEnv[DefenseConfig]):
         add_mocap_markers(arena, "base", [cfg.base_radius], height=0.02, rgba=(0.95, 0.8, 0.2, 0.6), collides=False)
         add_mocap_markers(arena, "ring", [cfg.ring_radius], height=0.01, rgba=(0.95, 0.8, 0.2, 0.12), collides=False)
         world = compile_world(arena, names, cfg.frame_skip, kinds={f"{INTRUDER_PREFIX}_": KIND_INTRUDER})
+        # The DTW + Ward labeller fitted by tools/fit_defense_labeller.py, applied online to
+        # each defender's last Tw steps by nearest centroid.
+        self._labeller = (
+            DefenseOnlineLabeller(DefenseClusterLabeller.load(asset_path(LABELLER_FILE)), n) if cfg.intent_labels else None
+        )
         model = world.model
         model.opt.timestep = cfg.timestep
 
@@ -219,6 +226,8 @@ class DefenseEnv(MujocoParallelEnv[DefenseConfig]):
         self._ctrl_xy = self._ctrl[: 2 * n].reshape(n, 2)
         self._ctrl_z = self._ctrl[2 * n :].view(np.complex128)
         self._hits = self._no_hits
+        if self._labeller is not None:
+            self._labeller.reset()
         self._refresh()
 
     # ------------------------------------------------------------------ step hooks
@@ -375,6 +384,9 @@ class DefenseEnv(MujocoParallelEnv[DefenseConfig]):
         np.minimum(out, OBS_CLIP, out=out)
         np.maximum(out, -OBS_CLIP, out=out)
         return out.astype(np.float32)
+
+    def _label_intents(self) -> np.ndarray:
+        return self._labeller.step(self.positions, self.velocities, self.intruder_positions, self.active, self._live)
 
     # ------------------------------------------------------------------ views for policies and tests
 
