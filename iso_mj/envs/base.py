@@ -63,6 +63,7 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
         self._action_spaces = {a: self._make_action_space() for a in self.possible_agents}
         self._observation_spaces = {a: self._make_observation_space() for a in self.possible_agents}
         self._example_space = self._action_spaces[self.possible_agents[0]]
+        self._uniform_bounds = _uniform_bounds(self._example_space)
         self.state_space: gymnasium.spaces.Box = self._make_state_space()
         self._rng = np.random.default_rng(config.seed)
         self.agents: list[str] = []
@@ -205,7 +206,7 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
     def _validate_actions(self, actions: Mapping[str, Any]) -> np.ndarray:
         """One array of actions for all n robots (zeros for those out of play), or ValueError
         before anything moves."""
-        if not isinstance(actions, Mapping):
+        if type(actions) is not dict and not isinstance(actions, Mapping):  # the fast path first
             raise ValueError(f"{self.name}: actions must be a dict agent -> action, got {type(actions).__name__}")
         agents = self.agents
         try:
@@ -245,12 +246,13 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
                 and space.start <= values.min()
                 and values.max() < space.start + space.n
             )
-        return (
-            values.dtype.kind in "fiu"
-            and values.shape == (n_live, *space.shape)
-            and bool(np.isfinite(values).all())
-            and bool(((values >= space.low) & (values <= space.high)).all())
-        )
+        if values.dtype.kind not in "fiu" or values.shape != (n_live, *space.shape):
+            return False
+        # NaN fails every comparison, so finite bounds also reject NaN and inf.
+        if self._uniform_bounds is not None:
+            low, high = self._uniform_bounds
+            return bool(low <= values.min() and values.max() <= high)
+        return bool((values >= space.low).all() and (values <= space.high).all())
 
     def _action_ok(self, action: Any) -> bool:
         """The same check for one agent's action, to name the one that is wrong."""
@@ -259,3 +261,13 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
         except (ValueError, TypeError):
             return False
         return self._all_ok(value[None], 1) if value.dtype != object else False
+
+
+def _uniform_bounds(space: gymnasium.Space) -> tuple[float, float] | None:
+    """(low, high) of a Box whose bounds are the same finite numbers in every dimension."""
+    if not isinstance(space, gymnasium.spaces.Box):
+        return None
+    low, high = np.unique(space.low), np.unique(space.high)
+    if len(low) == 1 and len(high) == 1 and np.isfinite(low[0]) and np.isfinite(high[0]):
+        return float(low[0]), float(high[0])
+    return None
