@@ -10,6 +10,9 @@ Sections:
         trails, rewards, events, true intents; flushes included) over steps/s without. Goal <= 2x.
   mpe   env steps/s against PettingZoo MPE's simple_spread (package mpe2) at the same N,
         random actions, as a ratio. Goal >= 10x at N = 4 and >= 50x at N = 20.
+  gain  GAIN forward + backward at N = 10, 100, 1000 agents (batch 32), dense vs sparse
+        (k = 8) vs hierarchical, as ratios to N = 10 (tools/bench_gain.py). Goal: sparse
+        grows at most 15x from N = 100 to N = 1000.
 
 Each figure is the best of `--repeats` interleaved rounds, so that a burst of load on a
 shared machine hits both sides of a ratio alike.
@@ -19,7 +22,10 @@ from __future__ import annotations
 
 import argparse
 import os
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "disable")
 
@@ -174,7 +180,7 @@ def bench_recording(cases: list[tuple[str, int]], steps: int, repeats: int) -> N
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("sections", nargs="*", default=["env", "rec", "mpe"], help="env, rec, mpe")
+    parser.add_argument("sections", nargs="*", default=["env", "rec", "mpe", "gain"], help="env, rec, mpe, gain")
     parser.add_argument("--steps", type=int, default=2000, help="env steps per measurement")
     parser.add_argument("--repeats", type=int, default=3, help="interleaved rounds; the best is kept")
     args = parser.parse_args()
@@ -188,6 +194,11 @@ def main() -> None:
         bench_recording([("navigation", 10), ("collection", 12), ("defense", 15)], args.steps, args.repeats)
     if "mpe" in args.sections:
         bench_against_mpe([4, 20], args.steps, args.repeats)
+    if "gain" in args.sections:
+        # GAIN forward + backward at n = 10, 100, 1000: its own script, in a fresh process so
+        # that torch's allocator state is not shared with the sections above.
+        print("\n## GAIN forward + backward (tools/bench_gain.py)", flush=True)
+        subprocess.run([sys.executable, str(Path(__file__).with_name("bench_gain.py"))], check=True)
 
 
 if __name__ == "__main__":
