@@ -18,8 +18,12 @@ $(VENV)/.installed: pyproject.toml
 	$(BIN)/pip install --quiet --disable-pip-version-check -e ".[dev]"
 	touch $@
 
+# The main job on a small default: the scripted baseline's figures, then a short ISO-MAGCG
+# training run on navigation that ends by writing an evaluation replay (Rerun .rrd).
 demo: setup
 	$(BIN)/iso-mj env navigation --agents 4 --episodes 5 --policy heuristic
+	$(BIN)/iso-mj train --scenario navigation --agents 4 --steps 2000 --eval-every 1000 \
+		--record-every 2 --seed 0 --out runs/demo --set run.eval_episodes=3
 
 test: setup
 	$(BIN)/python -m pytest

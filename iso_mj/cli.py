@@ -272,6 +272,8 @@ def train_command(
     heads: int = typer.Option(None, "--heads", help="GAIN attention heads (the K = 1 ablation: --heads 1)."),
     overrides: list[str] = typer.Option(None, "--set", help="key=value (learner), env.key=value, run.key=value."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar."),
+    record_every: int = typer.Option(0, "--record-every", min=0,
+                                     help="Write an evaluation replay (.rrd) every K evaluations into --out/replays (0: none)."),
 ) -> None:
     """Train a learner; results in --out (summary.json has tsr, acr, ce, cs, intent_accuracy, ...)."""
     from iso_mj.config import ConfigError
@@ -292,6 +294,12 @@ def train_command(
         if num_envs is not None:
             run_cfg["num_envs"] = num_envs
         callbacks = [RichProgress(f"{algo} {scenario} n={agents}", console=console)] if progress else []
+        replays = None
+        if record_every:
+            from iso_mj.experiment.replays import EvalReplays
+
+            replays = EvalReplays(lambda: make_env(scenario, n_agents=agents, seed=seed, **env_over), out, record_every, seed)
+            callbacks.append(replays)
         runner = Runner(lambda i: make_env(scenario, n_agents=agents, seed=seed, **env_over), algo, run_cfg,
                         learner_over, out=out, callbacks=callbacks, resume=resume,
                         meta={"world": scenario.removesuffix("_v0"), "n_agents": agents})
@@ -308,6 +316,9 @@ def train_command(
                     ("tsr", "acr", "ce", "cs", "intent_accuracy", "env_steps_per_s")))
     console.print(table)
     console.print(f"results in {out} (checkpoint {summary['checkpoint']})")
+    if replays is not None and replays.written:
+        console.print(f"evaluation replays: {', '.join(map(str, replays.written))}")
+        console.print(f"open one with: iso-mj replay {replays.written[-1]}")
 
 
 # --------------------------------------------------------------------------- replays (Rerun)
@@ -327,10 +338,11 @@ def record_command(
     trails, targets, events, rewards and true (and, for a checkpoint, predicted) intents."""
     from iso_mj.config import ConfigError
     from iso_mj.envs import make_env
+    from iso_mj.experiment.policies import resolve_policy
 
     try:
         env = make_env(scenario, n_agents=agents, seed=seed, **parse_overrides(overrides))
-        act = _record_policy(policy, env)
+        act = resolve_policy(policy, env)
         from iso_mj.viz.rerun import ReplayRecorder, record_episodes
 
         recorder = ReplayRecorder(out, env)
@@ -344,21 +356,6 @@ def record_command(
         f"{recorder.step} env steps, {success:.0f} successful)"
     )
     console.print(f"open it with: iso-mj replay {recorder.path}   (or: rerun {recorder.path} on a machine with a display)")
-
-
-def _record_policy(spec: str, env):
-    """heuristic / random / noisy / a checkpoint path, through the runner's resolver when it is there."""
-    try:
-        from iso_mj.experiment.policies import resolve_policy
-    except ImportError:
-        from iso_mj.envs.heuristics import heuristic_for, random_policy
-
-        if spec == "heuristic":
-            return heuristic_for(env.world_name)
-        if spec == "random":
-            return random_policy
-        raise ValueError(f"policy {spec!r}: checkpoint policies need iso_mj.experiment (heuristic and random work)")
-    return resolve_policy(spec, env)
 
 
 @app.command("replay")

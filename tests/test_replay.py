@@ -273,3 +273,26 @@ def test_training_log_is_a_runner_subscriber(tmp_path):
         batch = chunk.to_record_batch()
         rows += zip(batch.column("env_steps").to_pylist(), batch.column("Scalars:scalars").to_pylist())
     assert sorted(rows) == [(100, [0.2]), (200, [0.6])]
+
+
+def test_train_record_every_writes_readable_eval_replays(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from iso_mj.cli import app
+
+    tiny = dict(actor_hidden=[16], critic_hidden=[16], gain_hidden=8, gain_heads=2, gain_layers=1,
+                batch_size=16, learning_starts=32, buffer_size=2000, update_every=2)
+    args = ["train", "--scenario", "navigation", "--agents", "3", "--steps", "60", "--eval-every", "30",
+            "--num-envs", "1", "--record-every", "2", "--out", str(tmp_path / "run"), "--no-progress",
+            "--set", "env.max_steps=15", "--set", "run.eval_episodes=1"]
+    args += [x for k, v in tiny.items() for x in ("--set", f"{k}={json.dumps(v)}")]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    # Two evaluations, a replay at every second one: exactly eval_002.
+    replays = sorted((tmp_path / "run" / "replays").glob("*.rrd"))
+    assert [p.name for p in replays] == ["eval_002.rrd"]
+    chunks = viz.read_replay(replays[0])
+    assert len(_rows(chunks["/reward/team"], "Scalars:scalars")) == 15  # one greedy episode of max_steps
+    assert any(path.startswith("/intent/prob/robot_0/") for path in chunks)  # GAIN's predictions went in
