@@ -45,7 +45,7 @@ def test_every_model_element_has_a_unique_name():
         assert len(set(names)) == len(names), f"duplicate {kind} names"
     assert m.neq == 3 * 10 and m.nu == 2 * 3
     assert {m.equality(i).name for i in range(m.neq)} == {f"grip_{i}_{r}" for i in range(3) for r in range(10)}
-    assert (m.eq_type == mujoco.mjtEq.mjEQ_WELD).all()
+    assert (m.eq_type == mujoco.mjtEq.mjEQ_CONNECT).all()
     assert not m.eq_active0.any()  # every grip starts switched off
 
 
@@ -111,7 +111,7 @@ def test_scripted_grip_carries_a_light_resource_with_the_robot():
     before = env.resource_positions[5].copy()
     env.step({"robot_0": GRIP})
     assert env.grip[0] == 5 and env.data.eq_active[env._eq_ids[0, 5]] == 1
-    np.testing.assert_allclose(env.resource_positions[5], before, atol=0.03)  # the weld holds it where it was
+    np.testing.assert_allclose(env.resource_positions[5], before, atol=0.03)  # the hitch holds it where it was
     gap = env.resource_positions[5] - env.positions[0]
     for _ in range(20):
         env.step({"robot_0": FORWARD})

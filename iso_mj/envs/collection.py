@@ -8,13 +8,13 @@
 | Robots | `agents/diff_drive.xml`: 4.5 kg box chassis on a free joint, two motor-driven wheels (r = 0.08 m) with floor friction, two frictionless casters, a front `gripper` pad; top speed about 1.5 m/s |
 | Resources | `n_resources` (10) free cylinders `resource_<r>` on the floor, placed at random each reset; the first `n_heavy` (3) are heavy: `heavy_radius` 0.5 m, `heavy_mass` 6.5 kg, the others `light_radius` 0.2 m, `light_mass` 1 kg; sliding friction `resource_friction` (0.5) |
 | Actions | `Discrete(6)`: 0 stop, 1 forward, 2 backward (both wheels at `drive_torque`), 3 turn left, 4 turn right (wheels at -/+ `turn_torque`), 5 grip/release toggle (wheels idle) |
-| Gripping | one `weld` equality `grip_<i>_<r>` per (robot, resource) pair, inactive in the MJCF. Grip (action 5 while not gripping) switches on the weld of a resource that the robot's `gripper` pad touches (a MuJoCo contact; the pad has a 3 cm detection margin that exerts no force), with its relative pose set to the one the two would have at rest on the floor where they are (the robot's position and yaw with the rest height and tilt measured once from the physics at build, the resource upright): freezing a passing chassis pitch would leave the welded robot resting on the resource with its wheels off the floor; action 5 while gripping switches it off |
-| Heavy | one robot's wheels (at most 2 x 1.2 N m / 0.08 m = 30 N at stall) cannot overcome a heavy resource's floor friction (0.5 x 6.5 kg x g = 32 N): alone it moves it by millimetres; two robots (60 N) carry it at about 0.5 m/s in a straight line, but cannot turn it in place (tests/test_collection.py checks the first two) |
+| Gripping | one `connect` equality `grip_<i>_<r>` per (robot, resource) pair, inactive in the MJCF: a ball-joint hitch at the robot's axle midpoint (`HITCH`, the point its chassis pitches and turns about). Grip (action 5 while not gripping) switches on the hitch of a resource that the robot's `gripper` pad touches (a MuJoCo contact; the pad has a 3 cm detection margin that exerts no force), anchored at the resource point that lies at the hitch with both at rest on the floor where they are (the robot's position and yaw with the rest height and tilt measured once from the physics at build, the resource upright); while gripping, the pad folds away (collides with nothing) and the robot turns freely under the hitch, the resource trailing (or, pushed, leading) at a fixed distance; action 5 while gripping switches the hitch off and the pad back on |
+| Heavy | one robot's wheels (at most 2 x 1.2 N m / 0.08 m = 30 N at stall) cannot overcome a heavy resource's floor friction (0.5 x 6.5 kg x g = 32 N): alone it creeps it by centimetres; two robots hitched to it (60 N) tow it at about 0.2-0.25 m/s, each steering itself by turning under its hitch (tests/test_collection.py checks the first two) |
 | Physics | timestep 0.01 s, `frame_skip` 10, so one env step is 0.1 s |
 | Observation | `Box(-2, 2, (11 + 5K + 4M,))`, float32, clipped, in blocks: own position / (size/2) (2), heading cos, sin (2), velocity / 1.5 m/s (2), yaw rate / 3 rad/s (1), gripping flag (1), gripped resource is heavy (1), depot position relative to the robot in the robot frame / size (2); for the K = `n_resources_observed` nearest undelivered resources, nearest first: relative positions in the robot frame / size (2K), heavy flags (K), robots other than this one gripping it / 2 (K), present flags (K); for the M = `n_neighbours` nearest robots: relative positions in the robot frame / size (2M), their gripping flags (M), present flags (M). Missing entries are zeros. |
 | State | `Box(-2, 2, (7n + 5R + 2,))`: robot positions / (size/2) (2n), heading cos, sin (2n), velocities / 1.5 (2n), gripping flags (n); resource positions / (size/2) (2R), heavy flags (R), delivered flags (R), number of robots gripping it / 2 (R); depot position / (size/2) (2) |
 | Rewards | per robot and step: `reward_step` (-0.01); `reward_delivery` (+5) to each robot gripping a resource at the step its centre enters the depot disc (a resource pushed in with nobody gripping it pays `reward_delivery / n` to every robot in play instead); `reward_coop` (+2) to each robot gripping a heavy resource that another robot within `d_coop` (3 m) also grips, on steps where that resource gets at least `coop_min_progress` (1 cm) closer to the depot (so holding still pays nothing) |
-| Delivery | a delivered resource is released (its welds switched off) and parked at rest at a storage spot outside the east wall; no body is deleted |
+| Delivery | a delivered resource is released (its hitches switched off) and parked at rest at a storage spot outside the east wall; no body is deleted |
 | Termination | none per robot; the episode ends for everyone on success |
 | Truncation | after `max_steps` (600) env steps |
 | Success | every resource delivered |
@@ -52,6 +52,7 @@ ROBOT_RADIUS = 0.3  # the chassis footprint (0.22 x 0.215 half extents) with som
 MAX_SPEED = 1.5  # m/s, for scaling observations
 MAX_YAW_RATE = 3.0  # rad/s
 CHASSIS_OFFSET = np.array([0.0, 0.0, 0.1])  # `body` inside the free attachment frame
+HITCH = np.array([0.0, 0.0, -0.02])  # the grip's ball joint in the chassis frame: the axle midpoint
 GRIP_MARGIN = 0.03  # the gripper pad reports contacts this far out, without force
 RESOURCE_HALF_HEIGHT = 0.15
 OBS_CLIP = 2.0
@@ -142,8 +143,8 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         for i, robot_body in enumerate(robot_bodies):
             for r, resource_body in enumerate(resource_bodies):
                 arena.equality.add(
-                    "weld", name=f"grip_{i}_{r}", body1=robot_body, body2=resource_body,
-                    active="false", solref=[0.02, 1.0],
+                    "connect", name=f"grip_{i}_{r}", body1=robot_body, body2=resource_body,
+                    anchor=HITCH.tolist(), active="false", solref=[0.02, 1.0],
                 )
         add_mocap_markers(
             arena, "depot", [cfg.depot_radius], height=0.02, rgba=(0.2, 0.8, 0.3, 0.4), collides=False
@@ -178,7 +179,9 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         self._resource_body_ids = world.ids("body", [f"resource_{r}" for r in range(R)])
         # Which robot's gripper pad, which resource, each geom is (-1 for neither).
         self._pad_owner = np.full(model.ngeom, -1, dtype=np.int64)
-        self._pad_owner[world.ids("geom", [f"{r}/gripper" for r in names])] = np.arange(n)
+        self._pad_geoms = world.ids("geom", [f"{r}/gripper" for r in names])
+        self._pad_owner[self._pad_geoms] = np.arange(n)
+        self._pad_collision = (int(model.geom_contype[self._pad_geoms[0]]), int(model.geom_conaffinity[self._pad_geoms[0]]))
         self._resource_of_geom = np.full(model.ngeom, -1, dtype=np.int64)
         self._resource_of_geom[world.ids("geom", [f"resource_{r}" for r in range(R)])] = np.arange(R)
         # The wheel torques of each action, one (2,) row per action.
@@ -257,6 +260,7 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         res[:, 2] = RESOURCE_HALF_HEIGHT
         res[:, 3] = 1.0
         data.eq_active[:] = 0
+        self._set_pads(np.arange(n), gripping=False)
         data.mocap_pos[self.world.mocap_ids["depot"], :2] = self.depot
         self.grip = np.full(n, -1, dtype=np.int64)
         self.delivered = np.zeros(R, dtype=bool)
@@ -282,6 +286,7 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         if len(released):
             data.eq_active[eq[released, self.grip[released]]] = 0
             self.grip[released] = -1
+            self._set_pads(released, gripping=False)
         trying = robots[~holding]
         if not len(trying) or not data.ncon:
             return
@@ -289,7 +294,7 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         for i in trying:
             candidates = [r for r in np.flatnonzero(touching[i]) if not self.delivered[r]]
             if candidates:
-                self._weld(int(i), int(candidates[0]))
+                self._hitch(int(i), int(candidates[0]))
 
     def pad_contacts(self) -> np.ndarray:
         """(n, R) bool: robot i's gripper pad touches resource r (a MuJoCo contact now)."""
@@ -302,38 +307,43 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
                 out[pad[hit], res[hit]] = True
         return out
 
-    def _weld(self, i: int, r: int) -> None:
-        """Switch on weld (robot i, resource r) at the pose the two would have at rest on the
-        floor: the robot's current position and yaw with its rest height and pitch, the
-        resource upright on the floor where it is now. Freezing the current pose instead
-        would also freeze a passing pitch (the chassis rocks by ~0.03 rad when it drives or
-        brakes), and the welded pair, resting on the resource, would lift the wheels."""
+    def _hitch(self, i: int, r: int) -> None:
+        """Switch on the hitch (robot i, resource r): a ball joint at the robot's `HITCH`
+        point, matched to the point of the resource that lies there with the robot at rest
+        on the floor where it is now (its position and yaw, the rest height and tilt
+        measured once at build) and the resource upright where it is. Only the point is
+        held: the robot turns freely about it and the resource swings about it."""
         robot = self.data.qpos[self._robot_q].reshape(self._n, QPOS_PER_ROBOT)[i]
         res = self.data.qpos[self._res_q].reshape(-1, QPOS_PER_RESOURCE)[r]
         cos, sin = self.cos_sin[i]
         yaw = np.arctan2(sin, cos)
         q1 = np.empty(4)
         mujoco.mju_mulQuat(q1, np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]), self._rest_tilt)
-        q1_inv = np.empty(4)
-        mujoco.mju_negQuat(q1_inv, q1)
-        offset = np.empty(3)
-        mujoco.mju_rotVecQuat(offset, CHASSIS_OFFSET, q1)
-        chassis = np.array([robot[0], robot[1], self._rest_height]) + offset
+        point = np.empty(3)
+        mujoco.mju_rotVecQuat(point, CHASSIS_OFFSET + HITCH, q1)
+        point += (robot[0], robot[1], self._rest_height)
         w, z = res[3], res[6]
         res_yaw = 2.0 * np.arctan2(z, w)  # an upright resource: its yaw only
-        res_quat = np.array([np.cos(res_yaw / 2), 0.0, 0.0, np.sin(res_yaw / 2)])
-        relpos, relquat = np.empty(3), np.empty(4)
-        mujoco.mju_rotVecQuat(relpos, np.array([res[0], res[1], RESOURCE_HALF_HEIGHT]) - chassis, q1_inv)
-        mujoco.mju_mulQuat(relquat, q1_inv, res_quat)
+        local = np.empty(3)
+        mujoco.mju_rotVecQuat(
+            local, point - (res[0], res[1], RESOURCE_HALF_HEIGHT),
+            np.array([np.cos(res_yaw / 2), 0.0, 0.0, -np.sin(res_yaw / 2)]),
+        )
         eq = self._eq_ids[i, r]
-        # Weld data: anchor (3), relative position of body2 in body1's frame (3), relative
-        # quaternion (4), torque scale (1).
-        self.model.eq_data[eq, 0:3] = 0.0
-        self.model.eq_data[eq, 3:6] = relpos
-        self.model.eq_data[eq, 6:10] = relquat
-        self.model.eq_data[eq, 10] = 1.0
+        # Connect data: the anchor in body1's frame (3), the same point in body2's frame (3).
+        self.model.eq_data[eq, 0:3] = HITCH
+        self.model.eq_data[eq, 3:6] = local
         self.data.eq_active[eq] = 1
         self.grip[i] = r
+        self._set_pads(np.array([i]), gripping=True)
+
+    def _set_pads(self, robots: np.ndarray, gripping: bool) -> None:
+        """A gripping robot's pad folds away (collides with nothing) so that the robot turns
+        freely under its hitch; it is back when the robot lets go."""
+        pads = self._pad_geoms[robots]
+        contype, conaffinity = (0, 0) if gripping else self._pad_collision
+        self.model.geom_contype[pads] = contype
+        self.model.geom_conaffinity[pads] = conaffinity
 
     def _measure_rest_pose(self, model: mujoco.MjModel, n: int) -> None:
         """The height and tilt (quaternion, yaw removed) of a robot at rest on the floor,
@@ -393,6 +403,7 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
                 rewards[holders] += cfg.reward_delivery
                 data.eq_active[self._eq_ids[holders, r]] = 0
                 self.grip[holders] = -1
+                self._set_pads(holders, gripping=False)
             else:
                 rewards[live] += cfg.reward_delivery / self._n
         self.delivered[arrived] = True

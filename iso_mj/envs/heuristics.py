@@ -137,13 +137,11 @@ def defense_heuristic(env: MujocoParallelEnv, lead_cap: float = 1.5, gain: float
 
 class _CollectionPlan:
     """What the collection heuristic remembers between steps: each robot's claimed resource
-    (-1 none), for a heavy one its side (+1 / -1) of the pair, the direction it carries in
-    (+1 forward, -1 backward, 0 not decided), and a stuck detector."""
+    (-1 none), for a heavy one its side (+1 / -1) of the pair, and a stuck detector."""
 
     def __init__(self, n: int, positions: np.ndarray):
         self.claim = np.full(n, -1, dtype=np.int64)
         self.side = np.zeros(n)
-        self.carry_dir = np.zeros(n)
         self.anchor = positions.copy()  # where each robot was when it last made progress
         self.still = np.zeros(n, dtype=np.int64)  # steps of trying to drive since then
         self.escape = np.zeros(n, dtype=np.int64)  # steps of backing off left
@@ -168,7 +166,6 @@ def _claim_resources(env, plan: _CollectionPlan) -> None:
     plan.claim[env.grip >= 0] = env.grip[env.grip >= 0]
     done = (plan.claim >= 0) & env.delivered[np.maximum(plan.claim, 0)]
     plan.claim[done] = -1
-    plan.carry_dir[plan.claim < 0] = 0.0
     free = np.flatnonzero(plan.claim < 0)
     if not len(free):
         return
@@ -233,12 +230,12 @@ def collection_heuristic(env: MujocoParallelEnv) -> dict:
     """Collect-and-deliver for collection_v0.
 
     Robots claim the nearest unclaimed resource (light ones alone, heavy ones in pairs).
-    A light resource: drive at it, grip when the pad touches, then drive to the depot
-    forwards or backwards, whichever needs less turning (a loaded robot turns slowly).
+    A light resource: drive at it, grip when the pad touches, then tow it tail first to
+    the depot (the grip is a hitch at the axle: the robot turns under it, the load trails).
     A heavy resource: both robots of the pair dock side by side on its depot side, facing
-    it (a standby point, then straight in), grip, and pull it backwards to the depot; a
-    welded pair cannot turn in place, so it steers by letting one robot drive while the
-    other stops. The env releases a resource as soon as its centre is in the depot.
+    it (a standby point, then straight in), grip, the first one holding until the second
+    has hitched, then both tow it tail first, each turning under its own hitch to keep its
+    tail on the depot. The env releases a resource as soon as its centre is in the depot.
     Travel bends away from robots and resources, and robots that carry nothing give
     carrying ones a wide berth; a robot that drives without getting anywhere backs off.
     """
@@ -267,19 +264,15 @@ def collection_heuristic(env: MujocoParallelEnv) -> dict:
         to_depot = env.depot - centre
         u = to_depot / max(np.hypot(to_depot[0], to_depot[1]), 1e-6)
         if grip[i] == r:
-            if plan.carry_dir[i] == 0.0:
-                facing = np.cos(heading) * u[0] + np.sin(heading) * u[1]
-                plan.carry_dir[i] = 1.0 if facing >= 0 else -1.0
+            # Hitched: tow it tail first (a towed load trails stably; a pushed one swings
+            # round the hitch), turning in place under the hitch to keep the tail on the depot.
+            if heavy[r] and counts[r] < 2:
+                continue  # hold on until the partner hitches too
+            targets[i], reverse[i] = env.depot + (pos[i] - centre), True
             if heavy[r]:
-                if counts[r] >= 2:
-                    j = np.flatnonzero((grip == r) & (np.arange(n) != i))[0]
-                    if i > j and abs(_wrap(headings[i] - headings[j])) > 0.12:
-                        actions[i] = GRIP  # welded out of line (it got pushed): let go, dock again
-                        continue
-                    actions[i] = _pair_action(pos[i], pos[j], headings[i], headings[j], u, plan.carry_dir[i])
-                continue
-            travel[i], targets[i], tolerance[i] = True, env.depot + (pos[i] - centre), 0.3
-            reverse[i] = plan.carry_dir[i] < 0
+                aim[i], tolerance[i] = True, 0.25  # no avoidance: the partner is alongside
+            else:
+                travel[i], tolerance[i] = True, 0.3
             continue
         if not heavy[r]:
             # Light: straight at it (its own resource does not repel), grip on touch.
@@ -289,28 +282,16 @@ def collection_heuristic(env: MujocoParallelEnv) -> dict:
             travel[i], targets[i], ignore_claim[i] = True, centre, True
             tolerance[i] = 0.3 if np.hypot(*(centre - pos[i])) > radius + 0.8 else 0.2
             continue
-        # Heavy: dock on the depot side, facing away from the depot, beside the partner.
-        # The second robot lines up with the first one's heading: a welded pair with
-        # axles out of parallel drags its wheels sideways.
-        partner = np.flatnonzero((grip == r) & (np.arange(n) != i))
+        # Heavy: dock on the depot side, facing the resource, on this robot's side of the
+        # axis to the depot (the hitch lets each robot turn on its own afterwards).
         back = -u
         perp = np.array([-u[1], u[0]])
         offset = PAIR_OFFSET * plan.side[i]
         surface = np.sqrt(radius**2 - offset**2)
-        if len(partner):
-            j = partner[0]
-            back = np.array([np.cos(headings[j]), np.sin(headings[j])])
-            lateral = np.array([-back[1], back[0]])
-            if (pos[i] - pos[j]) @ lateral < 0:
-                lateral = -lateral
-            dock = pos[j] + lateral * 2.0 * PAIR_OFFSET
-            lane_dir = -back
-        else:
-            dock = centre + perp * offset + u * (surface + PAD_REACH)
-            lane_dir = u
+        dock = centre + perp * offset + u * (surface + PAD_REACH)
+        lane_dir = u
         facing = np.cos(heading) * back[0] + np.sin(heading) * back[1]
-        aligned = facing > (np.cos(0.05) if len(partner) else 0.9)
-        if touching[i, r] and aligned:
+        if touching[i, r] and facing > 0.8:
             actions[i] = GRIP
             continue
         rel = pos[i] - dock
@@ -319,7 +300,7 @@ def collection_heuristic(env: MujocoParallelEnv) -> dict:
         if -0.1 < along < 0.9 and abs(across) < 0.1 and facing > 0.97:
             # In the lane in front of its dock, facing it: drive straight in to the pad
             # contact (the second robot of a pair keeps the first one's heading exactly).
-            goal = pos[i] + back if len(partner) else dock + back * 0.5
+            goal = dock + back * 0.5
             aim[i], targets[i], tolerance[i] = True, goal, 0.04
             continue
         standby = dock + lane_dir * 0.6
@@ -347,27 +328,8 @@ def collection_heuristic(env: MujocoParallelEnv) -> dict:
     return {agent: int(actions[i]) for i, agent in enumerate(env.possible_agents) if live[i]}
 
 
-def _pair_action(position, partner, heading, partner_heading, u, carry_dir) -> int:
-    """One robot's action in a welded heavy pair that should move along `u`: both drive
-    when the pair's motion (from the mean of its two headings, so both robots agree)
-    points along u; to turn, only the robot on the outside of the turn drives."""
-    from iso_mj.envs.collection import BACKWARD, FORWARD, STOP
-
-    pair = np.arctan2(np.sin(heading) + np.sin(partner_heading), np.cos(heading) + np.cos(partner_heading))
-    motion = pair if carry_dir > 0 else pair + np.pi
-    error = _wrap(np.arctan2(u[1], u[0]) - motion)
-    drive = FORWARD if carry_dir > 0 else BACKWARD
-    if abs(error) < 0.15:
-        return drive
-    rel = position - partner
-    on_left = np.cos(pair) * rel[1] - np.sin(pair) * rel[0] > 0
-    # Forward, a left turn needs the right robot to drive; backward, the left one.
-    drives = (error > 0) != on_left if carry_dir > 0 else (error > 0) == on_left
-    return drive if drives else STOP
-
-
 def _unstick(env, plan: _CollectionPlan, actions: np.ndarray) -> None:
-    """Stuck detector: a robot driving (not turning, not in a welded pair) that has not got
+    """Stuck detector: a robot driving (not turning, not towing a heavy resource) that has not got
     0.3 m from where it was `patience` steps ago backs off the other way and turns a little."""
     from iso_mj.envs.collection import BACKWARD, FORWARD, LEFT, RIGHT
 
