@@ -81,17 +81,20 @@ def time_raw_physics(env, controls: np.ndarray, start_state: tuple) -> float:
 
 
 def bench_env_overhead(world: str, sizes: list[int], steps: int, repeats: int) -> None:
+    """Both with the online intention labeller (the default) and without it (intent_labels=False)."""
     print(f"\n## {world}: env overhead = env.step / (frame_skip x raw mj_step), goal <= 1.3")
-    print(f"{'n':>5} {'env.step us':>12} {'raw us':>10} {'ratio':>7}")
+    print(f"{'n':>5} {'intent labels':>14} {'env.step us':>12} {'raw us':>10} {'ratio':>7}")
     for n in sizes:
-        env = make_env(world, n_agents=n, seed=0, max_steps=100_000)
-        actions = random_action_dicts(env, 256, seed=n)
-        best_env, best_raw = np.inf, np.inf
-        for r in range(repeats):
-            per_env, controls, start = time_env_steps(env, actions, steps, seed=r)
-            per_raw = time_raw_physics(env, controls, start)
-            best_env, best_raw = min(best_env, per_env), min(best_raw, per_raw)
-        print(f"{n:>5} {best_env * 1e6:>12.1f} {best_raw * 1e6:>10.1f} {best_env / best_raw:>7.2f}")
+        for labels in (True, False):
+            env = make_env(world, n_agents=n, seed=0, max_steps=100_000, intent_labels=labels)
+            actions = random_action_dicts(env, 256, seed=n)
+            best_env, best_raw = np.inf, np.inf
+            for r in range(repeats):
+                per_env, controls, start = time_env_steps(env, actions, steps, seed=r)
+                per_raw = time_raw_physics(env, controls, start)
+                best_env, best_raw = min(best_env, per_env), min(best_raw, per_raw)
+            label = "on" if labels else "off"
+            print(f"{n:>5} {label:>14} {best_env * 1e6:>12.1f} {best_raw * 1e6:>10.1f} {best_env / best_raw:>7.2f}")
 
 
 def bench_against_mpe(sizes: list[int], steps: int, repeats: int) -> None:
