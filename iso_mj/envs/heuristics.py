@@ -146,6 +146,8 @@ class _CollectionPlan:
         self.still = np.zeros(n, dtype=np.int64)  # steps of trying to drive since then
         self.escape = np.zeros(n, dtype=np.int64)  # steps of backing off left
         self.escape_dir = np.ones(n)  # the drive direction that got stuck (+1 / -1)
+        self.tow_best: dict[int, float] = {}  # heavy resource -> its best depot distance while towed
+        self.tow_still: dict[int, int] = {}  # heavy resource -> steps towed since it last got 0.3 m closer
 
 
 _collection_plans: "weakref.WeakKeyDictionary[MujocoParallelEnv, _CollectionPlan]" = weakref.WeakKeyDictionary()
@@ -259,6 +261,12 @@ def collection_heuristic(env: MujocoParallelEnv) -> dict:
     for i in range(n):
         r, heading = plan.claim[i], headings[i]
         if r < 0:
+            # Nothing to do: clear the depot, where the others bring their loads.
+            out = pos[i] - env.depot
+            spread = np.hypot(out[0], out[1])
+            if spread < env.config.depot_radius + 1.5:
+                out = out / spread if spread > 1e-6 else np.array([1.0, 0.0])
+                travel[i], targets[i] = True, env.depot + out * (env.config.depot_radius + 2.0)
             continue
         centre, radius = env.resource_positions[r], env.resource_radii[r]
         to_depot = env.depot - centre
@@ -268,6 +276,16 @@ def collection_heuristic(env: MujocoParallelEnv) -> dict:
             # round the hitch), turning in place under the hitch to keep the tail on the depot.
             if heavy[r] and counts[r] < 2:
                 continue  # hold on until the partner hitches too
+            if heavy[r]:
+                distance = float(np.hypot(to_depot[0], to_depot[1]))
+                if distance < plan.tow_best.get(r, np.inf) - 0.3:
+                    plan.tow_best[r], plan.tow_still[r] = distance, 0
+                plan.tow_still[r] = plan.tow_still.get(r, 0) + 1
+                if plan.tow_still[r] > 120:  # both ends (about 60 steps each): let go and dock again
+                    actions[i] = GRIP
+                    if plan.tow_still[r] > 121:
+                        plan.tow_best.pop(r), plan.tow_still.pop(r)
+                    continue
             targets[i], reverse[i] = env.depot + (pos[i] - centre), True
             if heavy[r]:
                 aim[i], tolerance[i] = True, 0.25  # no avoidance: the partner is alongside
