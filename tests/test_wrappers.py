@@ -52,7 +52,7 @@ def test_noise_has_the_configured_sigma_and_zero_mean():
     assert np.std(diff) == pytest.approx(sigma, rel=0.03)
     assert abs(np.mean(diff)) < 4 * sigma / np.sqrt(diff.size)
     # Observations keep their dtype and stay inside their space.
-    o_c, o_n = rows[-1][0], rows[-1][1]
+    o_n = rows[-1][1]
     assert all(o_n[a].dtype == np.float32 for a in o_n)
 
 

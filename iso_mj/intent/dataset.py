@@ -22,12 +22,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+
+from iso_mj.atomic import atomic_write
 
 DATASET_VERSION = 1
 # What every labelled data set holds (dtype kind, ndim); state and actions are optional,
@@ -183,16 +184,8 @@ def save_dataset(dataset: LabelledDataset, path: str | os.PathLike[str]) -> Path
     arrays = {key: getattr(dataset, key) for key in (*CORE, *OPTIONAL) if getattr(dataset, key) is not None}
     arrays.update({f"info_{k}": v for k, v in dataset.infos.items()})
     arrays["meta"] = np.array(json.dumps(dataset.meta))
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_write(path) as f:
+        np.savez_compressed(f, **arrays)
     return path
 
 

@@ -52,11 +52,9 @@ Naming rules on a window's mean features, in precedence order:
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -66,6 +64,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 from scipy.cluster.hierarchy import fcluster, linkage
 from scipy.spatial.distance import squareform
 
+from iso_mj.atomic import atomic_write
 from iso_mj.intent.checks import CheckResult, summarise_checks
 from iso_mj.intent.rules import NO_LABEL
 
@@ -424,17 +423,8 @@ class DefenseClusterLabeller:
             "mean": self.mean,
             "std": self.std,
         }
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, **arrays)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
-            raise
+        with atomic_write(path) as f:
+            np.savez(f, **arrays)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> DefenseClusterLabeller:

@@ -29,14 +29,14 @@ from __future__ import annotations
 import json
 import os
 import random
-import tempfile
 from dataclasses import replace
 from pathlib import Path
-from typing import Callable
+from typing import IO, Callable
 
 import numpy as np
 import torch
 
+from iso_mj.atomic import atomic_write
 from iso_mj.intent.dataset import LabelledDataset, load_dataset
 from iso_mj.models.gain import GAIN, GAINConfig
 
@@ -115,20 +115,10 @@ class GAINCheckpointError(ValueError):
     """A checkpoint file that exists but is not a readable GAIN checkpoint."""
 
 
-def _atomic_write(path: Path, write: Callable[[str], None]) -> None:
+def _atomic_write(path: Path, write: Callable[[IO], None]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600 files; give the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_write(path) as f:
+        write(f)
 
 
 def save_gain_checkpoint(path: str | os.PathLike, model: GAIN, intents: list[str], extra: dict | None = None) -> None:
@@ -141,7 +131,7 @@ def save_gain_checkpoint(path: str | os.PathLike, model: GAIN, intents: list[str
         "intents": list(intents),
         "extra": extra or {},
     }
-    _atomic_write(Path(path), lambda tmp: torch.save(payload, tmp))
+    _atomic_write(Path(path), lambda f: torch.save(payload, f))
 
 
 def load_gain_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> tuple[GAIN, dict]:
@@ -235,7 +225,7 @@ def _plot_confusion(metrics: dict, path: Path, title: str) -> None:
     ax.set_title(f"{title}  (accuracy {metrics['accuracy']:.3f}, n={metrics['n']})", fontsize=9)
     fig.colorbar(im, ax=ax, fraction=0.046, label="row share")
     fig.tight_layout()
-    _atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=120))
+    _atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=120))
 
 
 @torch.no_grad()
@@ -441,7 +431,7 @@ def train_gain(
                  "world": ds.meta.get("world"), "train_episodes": len(train_rows), "val_episodes": len(val_rows)},
         "seed": seed,
     }
-    _atomic_write(out / "metrics.json", lambda tmp: Path(tmp).write_text(json.dumps(result, indent=2)))
+    _atomic_write(out / "metrics.json", lambda f: f.write(json.dumps(result, indent=2).encode()))
     _plot_confusion(val_metrics, out / "confusion.png", f"GAIN {ds.meta.get('world', '')} validation")
     return result
 
@@ -475,6 +465,6 @@ def evaluate_gain(
     metrics.update(loss=loss, checkpoint=str(checkpoint), data=str(data_path))
     if out_dir is not None:
         o = Path(out_dir)
-        _atomic_write(o / "metrics.json", lambda tmp: Path(tmp).write_text(json.dumps(metrics, indent=2)))
+        _atomic_write(o / "metrics.json", lambda f: f.write(json.dumps(metrics, indent=2).encode()))
         _plot_confusion(metrics, o / "confusion.png", f"GAIN {ds.meta.get('world', '')} eval")
     return metrics

@@ -1,0 +1,39 @@
+"""Atomic file writes: what every checkpoint, data set, labeller and metrics file uses.
+
+A file is written to a temporary name in the same folder, flushed to disk, then renamed
+over the target with `os.replace`, so a crash or a kill leaves the old file or the new
+one, never half of one, and no temporary file behind.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+from typing import IO, Iterator
+
+
+@contextmanager
+def atomic_write(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO]:
+    """`with atomic_write(path) as f: ...` writes `path` whole or not at all.
+
+    The folder must exist (callers check it, to give their own clear error). The file gets
+    the usual permissions (0666 less the umask), not mkstemp's 0600.
+    """
+    if mode not in ("wb", "w"):
+        raise ValueError(f"atomic_write mode must be 'wb' or 'w', got {mode!r}")
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, mode) as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
