@@ -203,14 +203,19 @@ def gain_train(
     hidden: int = typer.Option(128, "--hidden", min=1),
     heads: int = typer.Option(4, "--heads", min=1),
     layers: int = typer.Option(3, "--layers", min=1),
-    attention: str = typer.Option("dense", "--attention", help="dense | sparse | hierarchical | mlp"),
+    attention: str = typer.Option("dense", "--attention", help="dense | sparse | hierarchical | mlp (the GAIN w/ MLP ablation)"),
+    sparse_k: int = typer.Option(8, "--sparse-k", min=1, help="Sparse attention: edges to the k nearest agents."),
+    radius: float = typer.Option(None, "--radius", min=0.0, help="Sparse attention: edges within this distance (m)."),
+    groups: int = typer.Option(None, "--groups", min=1, help="Hierarchical attention: number of groups (default sqrt(n))."),
+    lambda_kl: float = typer.Option(0.1, "--lambda-kl", min=0.0, help="Weight of KL(p_i || mean p) in the intention loss."),
 ) -> None:
     """Train GAIN on a labelled data set with early stopping; print held-out metrics."""
     from iso_mj.models.gain import GAINConfig
     from iso_mj.models.gain_training import train_gain
 
     try:
-        config = GAINConfig(hidden=hidden, heads=heads, layers=layers, attention=attention)
+        config = GAINConfig(hidden=hidden, heads=heads, layers=layers, attention=attention, sparse_k=sparse_k,
+                            sparse_radius=radius, n_groups=groups, lambda_kl=lambda_kl)
         metrics = train_gain(data, out, config, val, epochs=epochs, batch=batch, lr=lr, patience=patience, seed=seed)
     except (ValueError, OSError) as error:
         _fail(error)
