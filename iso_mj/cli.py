@@ -64,13 +64,18 @@ def env_command(
         summary = run_episodes(
             env, act, episodes, seed, on_episode=lambda i, stats: progress.advance(task)
         )
-    table = Table(title=f"{env.name}, {agents} robots, {policy} policy, {episodes} episodes (seeds {seed}..{seed + episodes - 1})")
-    for column in ("TSR", "mean return", "collisions / episode", "mean length", "env steps/s"):
+    table = Table(
+        title=f"{env.name}, {agents} robots, {policy} policy, {episodes} episodes (seeds {seed}..{seed + episodes - 1})",
+        caption="world events (collisions, deliveries, interceptions, ...) are means per episode",
+    )
+    # The world's own episode counts (collisions, deliveries, interceptions, ...) per episode.
+    events = sorted(summary.events)
+    for column in ("TSR", "mean return", *(e.replace("_", " ") for e in events), "mean length", "env steps/s"):
         table.add_column(column, justify="right")
     table.add_row(
         f"{summary.tsr:.2f}",
         f"{summary.mean_return:.1f}",
-        f"{summary.mean_event('collisions'):.1f}",
+        *(f"{summary.mean_event(e):.1f}" for e in events),
         f"{sum(summary.lengths) / len(summary.lengths):.0f}",
         f"{summary.steps_per_second:,.0f}",
     )
