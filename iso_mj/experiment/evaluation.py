@@ -43,6 +43,15 @@ class EpisodeSummary:
         return float(np.mean(values)) if values else 0.0
 
 
+def reset_episode(env: MujocoParallelEnv, seed: int, episode: int) -> tuple[dict, dict]:
+    """reset(seed + episode) and seed each agent's action space from the same numbers, so
+    that episode k of a seeded run (random actions included) is the same wherever it runs."""
+    out = env.reset(seed=seed + episode)
+    for i, agent in enumerate(env.possible_agents):
+        env.action_space(agent).seed(seed + episode * 7919 + i)
+    return out
+
+
 def run_episodes(
     env: MujocoParallelEnv,
     policy: Policy,
@@ -56,9 +65,7 @@ def run_episodes(
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     summary = EpisodeSummary()
     for episode in range(episodes):
-        env.reset(seed=seed + episode)
-        for i, agent in enumerate(env.possible_agents):
-            env.action_space(agent).seed(seed + episode * 7919 + i)
+        reset_episode(env, seed, episode)
         while env.agents:
             actions = policy(env)
             start = time.perf_counter()  # env time only: steps/s should not include the policy

@@ -94,6 +94,7 @@ def collect_dataset(
     rows: dict[str, list] = {k: [] for k in ("obs", "state", "actions", "labels", "alive", "episode", "step", "positions")}
     info_rows: dict[str, list] = {}
     for ep in range(episodes):
+        # Seeded as iso_mj.experiment.evaluation.reset_episode (the intent layer does not import it).
         obs, infos = env.reset(seed=seed + ep)
         for i, agent in enumerate(agents):
             env.action_space(agent).seed(seed + ep * 7919 + i)

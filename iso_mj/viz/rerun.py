@@ -52,6 +52,8 @@ import numpy as np
 import rerun as rr
 import trimesh
 
+from iso_mj.experiment.evaluation import reset_episode
+
 # Intent class colours (RGB), in the order of a world's intent names.
 INTENT_COLOURS = (
     (66, 133, 244), (234, 67, 53), (251, 188, 5), (52, 168, 83), (171, 71, 188), (0, 172, 193),
@@ -814,9 +816,7 @@ def record_episodes(
     labeller = make_labeller(env) if (intents and make_labeller) else None
     out = []
     for episode in range(episodes):
-        _, infos = env.reset(seed=seed + episode)
-        for i, agent in enumerate(env.possible_agents):
-            env.action_space(agent).seed(seed + episode * 7919 + i)
+        _, infos = reset_episode(env, seed, episode)
         recorder.on_reset(env, infos)
         while env.agents:
             actions = policy(env)
