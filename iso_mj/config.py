@@ -48,6 +48,7 @@ class NavigationConfig(WorldConfig):
     reward_target: float = Field(10.0, description="Reward on reaching the target.")
     reward_collision: float = Field(-5.0, description="Reward for each new contact with a robot, wall or obstacle.")
     reward_step: float = Field(-0.1, description="Reward per step while the robot is in play.")
+    reward_progress: float = Field(0.0, description="Optional potential-based shaping: reward_progress x (previous - current distance to target) per step in play (Ng et al. 1999); 0 = the paper's reward.")
 
     @model_validator(mode="after")
     def _radius_range(self) -> "NavigationConfig":

@@ -101,6 +101,19 @@ def test_reaching_the_target_pays_ten_and_takes_the_robot_out_of_play():
     assert env.reached.tolist() == [True, False]
 
 
+def test_progress_shaping_pays_reward_progress_times_progress():
+    env = make_env("navigation", n_agents=2, n_obstacles=0, reward_progress=2.0)
+    env.reset(seed=0)
+    env.set_layout(starts=[[0.0, 0.0], [5.0, 5.0]], goals=[[6.0, 0.0], [-5.0, 5.0]])
+    before = np.linalg.norm(env.goals - env.positions, axis=1)
+    _, rewards, _, _, _ = env.step({"robot_0": 1, "robot_1": 0})  # robot_0 heads for its target
+    progress = before - np.linalg.norm(env.goals - env.positions, axis=1)
+    assert progress[0] > 0.05
+    assert rewards["robot_0"] == pytest.approx(-0.1 + 2.0 * progress[0])
+    assert rewards["robot_1"] == pytest.approx(-0.1 + 2.0 * progress[1])
+    assert make_env("navigation", n_agents=2).config.reward_progress == 0.0  # off by default
+
+
 def test_observations_finite_and_inside_their_space_and_state_too():
     env = make_env("navigation", n_agents=6)
     obs, _ = env.reset(seed=0)

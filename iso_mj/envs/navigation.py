@@ -10,7 +10,7 @@
 | Physics | timestep 0.01 s (contacts between 2 m/s bodies stay resolved), `frame_skip` 10, so one env step is 0.1 s |
 | Observation | `Box(-2, 2, (7 + 5K + 3M,))`, float32, clipped, in blocks: own position / (size/2) (2), own velocity / max_speed (2), (target - position) / size (2), distance to target / size (1); for the K = `n_neighbours` nearest robots, nearest first: relative positions / size (2K), relative velocities / (2 max_speed) (2K), present flags (K); for the M = `n_obstacles_observed` nearest obstacles (by gap): relative positions / size (2M), radii (M). Missing neighbours or obstacles are zeros. |
 | State | `Box(-2, 2, (7n + 3 n_obstacles,))`: positions / (size/2), velocities / max_speed, targets / (size/2), reached flags, obstacle positions / (size/2), obstacle radii |
-| Rewards | per robot: `reward_step` (-0.1) each step in play; `reward_target` (+10) on reaching its target; `reward_collision` (-5) for each new MuJoCo contact with another robot, a wall or an obstacle (a contact that did not exist at the previous env step) |
+| Rewards | per robot: `reward_step` (-0.1) each step in play; `reward_target` (+10) on reaching its target; `reward_collision` (-5) for each new MuJoCo contact with another robot, a wall or an obstacle (a contact that did not exist at the previous env step); optional potential-based shaping `reward_progress` x (previous - current distance to target) while in play, off (0) by default |
 | Termination | a robot that reaches its target (within `target_radius`, 0.5 m) is out of play: it stops (zero velocity command) but stays in the world as a body others can bump into |
 | Truncation | after `max_steps` (200) env steps |
 | Success | every robot has reached its target |
@@ -170,6 +170,7 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
         self._new_contacts = self._no_contacts
         self._labeller.reset()
         self._refresh()
+        self._prev_goal_distance = self._goal_distance
 
     def set_layout(
         self,
@@ -193,6 +194,7 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
         mujoco.mj_forward(self.model, self.data)
         self._onsets.reset()
         self._refresh()
+        self._prev_goal_distance = self._goal_distance
 
     def _sample_goals(self, rng, starts, obstacles, half) -> np.ndarray:
         cfg = self.config
@@ -227,6 +229,9 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
         arrived &= ~self.reached
         self.reached |= arrived
         rewards = self._step_rewards + cfg.reward_target * arrived
+        if cfg.reward_progress:
+            rewards += cfg.reward_progress * (self._prev_goal_distance - self._goal_distance) * self._live
+        self._prev_goal_distance = self._goal_distance
         events = {"targets_reached": float(arrived.sum()), "collisions": 0.0}
         if new is None:
             self._new_contacts = self._no_contacts
