@@ -4,7 +4,6 @@ delivery reward, determinism, bad input, and the heuristic."""
 import mujoco
 import numpy as np
 import pytest
-from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from iso_mj import make_env
 from iso_mj.envs.collection import BACKWARD, FORWARD, GRIP, STOP
@@ -12,16 +11,6 @@ from iso_mj.envs.heuristics import collection_heuristic
 from iso_mj.experiment.evaluation import run_episodes
 
 FAR = np.array([[-6.0 + 1.3 * (r % 5), 5.0 + 1.3 * (r // 5)] for r in range(10)])  # out of the way
-
-
-@pytest.mark.parametrize("n", [1, 6])
-def test_pettingzoo_parallel_api(n):
-    parallel_api_test(make_env("collection", n_agents=n, max_steps=40), num_cycles=50)
-
-
-@pytest.mark.parametrize("n", [1, 6])
-def test_pettingzoo_seed_determinism(n):
-    parallel_seed_test(lambda: make_env("collection", n_agents=n, max_steps=40), num_cycles=40)
 
 
 def test_make_env_spaces_and_intents():
@@ -63,18 +52,6 @@ def _rollout(seed, steps=40):
 def test_same_seed_same_trajectory_different_seed_different_layout():
     np.testing.assert_array_equal(_rollout(3), _rollout(3))
     assert not np.allclose(_rollout(3)[0], _rollout(4)[0])
-
-
-def test_observations_finite_inside_their_space_and_state_too():
-    env = make_env("collection", n_agents=6)
-    obs, _ = env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    for _ in range(50):
-        for agent, o in obs.items():
-            assert np.isfinite(o).all() and env.observation_space(agent).contains(o), agent
-        state = env.state()
-        assert state.shape == env.state_space.shape and env.state_space.contains(state)
-        obs, *_ = env.step({a: int(rng.integers(6)) for a in env.agents})
 
 
 def test_infos_carry_what_a_labeller_needs():

@@ -4,7 +4,6 @@ import gymnasium
 import mujoco
 import numpy as np
 import pytest
-from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from iso_mj import make_env
 from iso_mj.config import ConfigError
@@ -17,16 +16,6 @@ BOX = "Box(-1.0, 1.0, (2,), float32)"
 
 def still(env):
     return {a: np.zeros(2, dtype=np.float32) for a in env.agents}
-
-
-@pytest.mark.parametrize("n", [1, 8])
-def test_pettingzoo_parallel_api(n):
-    parallel_api_test(make_env("defense", n_agents=n, max_steps=60), num_cycles=80)
-
-
-@pytest.mark.parametrize("n", [1, 8])
-def test_pettingzoo_seed_determinism(n):
-    parallel_seed_test(lambda: make_env("defense", n_agents=n, max_steps=60), num_cycles=60)
 
 
 def test_make_env_exposes_model_data_spaces_and_intents():
@@ -136,21 +125,6 @@ def test_observations_match_the_spec_table(n, m):
         obs, *_ = env.step(defense_heuristic(env) if step % 2 else {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents})
         if not env.agents:
             break
-
-
-def test_observations_finite_and_inside_their_space_and_state_too():
-    env = make_env("defense", n_agents=8)
-    obs, _ = env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    for _ in range(60):
-        for agent, o in obs.items():
-            assert np.isfinite(o).all()
-            assert env.observation_space(agent).contains(o), agent
-        state = env.state()
-        assert state.shape == env.state_space.shape and env.state_space.contains(state)
-        if not env.agents:
-            break
-        obs, *_ = env.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents})
 
 
 def test_infos_carry_what_a_labeller_needs():

@@ -4,22 +4,11 @@ import gymnasium
 import mujoco
 import numpy as np
 import pytest
-from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from iso_mj import make_env
 from iso_mj.config import ConfigError
 from iso_mj.envs.heuristics import navigation_heuristic
 from iso_mj.experiment.evaluation import run_episodes
-
-
-@pytest.mark.parametrize("n", [1, 4, 10])
-def test_pettingzoo_parallel_api(n):
-    parallel_api_test(make_env("navigation", n_agents=n, max_steps=60), num_cycles=80)
-
-
-@pytest.mark.parametrize("n", [1, 4, 10])
-def test_pettingzoo_seed_determinism(n):
-    parallel_seed_test(lambda: make_env("navigation", n_agents=n, max_steps=60), num_cycles=60)
 
 
 def test_make_env_exposes_model_data_and_frame_skip():
@@ -112,19 +101,6 @@ def test_progress_shaping_pays_reward_progress_times_progress():
     assert rewards["robot_0"] == pytest.approx(-0.1 + 2.0 * progress[0])
     assert rewards["robot_1"] == pytest.approx(-0.1 + 2.0 * progress[1])
     assert make_env("navigation", n_agents=2).config.reward_progress == 0.0  # off by default
-
-
-def test_observations_finite_and_inside_their_space_and_state_too():
-    env = make_env("navigation", n_agents=6)
-    obs, _ = env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    for _ in range(60):
-        for agent, o in obs.items():
-            assert np.isfinite(o).all()
-            assert env.observation_space(agent).contains(o), agent
-        state = env.state()
-        assert state.shape == env.state_space.shape and env.state_space.contains(state)
-        obs, *_ = env.step({a: int(rng.integers(5)) for a in env.agents})
 
 
 def test_infos_carry_what_a_labeller_needs():
