@@ -4,18 +4,24 @@ from __future__ import annotations
 
 from typing import Any
 
-from iso_mj.config import ConfigError, NavigationConfig, WorldConfig, load_world_config
+from iso_mj.config import (
+    CollectionConfig,
+    ConfigError,
+    DefenseConfig,
+    NavigationConfig,
+    WorldConfig,
+    load_world_config,
+)
 from iso_mj.envs.base import MujocoParallelEnv
-from iso_mj.config import DefenseConfig
+from iso_mj.envs.collection import CollectionEnv
 from iso_mj.envs.defense import DefenseEnv
 from iso_mj.envs.navigation import NavigationEnv
-from iso_mj.config import CollectionConfig
-from iso_mj.envs.collection import CollectionEnv
 
+# The paper's Table 4 order.
 WORLDS: dict[str, tuple[type[MujocoParallelEnv], type[WorldConfig]]] = {
     "navigation": (NavigationEnv, NavigationConfig),
-    "defense": (DefenseEnv, DefenseConfig),
     "collection": (CollectionEnv, CollectionConfig),
+    "defense": (DefenseEnv, DefenseConfig),
 }
 
 
