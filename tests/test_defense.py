@@ -287,19 +287,6 @@ def test_bad_actions_raise_naming_agent_and_space_and_leave_world_untouched(bad,
     assert before[3:] == after[3:]
 
 
-def test_unknown_or_missing_agents_raise_and_leave_world_untouched():
-    env = make_env("defense", n_agents=2)
-    env.reset(seed=0)
-    before = _snapshot(env)
-    with pytest.raises(ValueError, match="robot_7"):
-        env.step({"robot_0": GOOD, "robot_1": GOOD, "robot_7": GOOD})
-    with pytest.raises(ValueError, match="missing: \\['robot_1'\\]"):
-        env.step({"robot_0": GOOD})
-    after = _snapshot(env)
-    np.testing.assert_array_equal(before[0], after[0])
-    assert before[3:] == after[3:]
-
-
 def test_lists_and_float64_actions_are_accepted():
     env = make_env("defense", n_agents=2)
     env.reset(seed=0)

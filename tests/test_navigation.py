@@ -150,21 +150,6 @@ def test_bad_actions_raise_naming_agent_and_space_and_leave_world_untouched(bad,
     assert before[2:] == after[2:]
 
 
-def test_unknown_or_missing_agents_raise_and_leave_world_untouched():
-    env = make_env("navigation", n_agents=2)
-    env.reset(seed=0)
-    before = _snapshot(env)
-    with pytest.raises(ValueError, match="robot_7"):
-        env.step({"robot_0": 0, "robot_1": 0, "robot_7": 0})
-    with pytest.raises(ValueError, match="missing: \\['robot_1'\\]"):
-        env.step({"robot_0": 0})
-    with pytest.raises(ValueError, match="dict"):
-        env.step([0, 0])
-    after = _snapshot(env)
-    np.testing.assert_array_equal(before[0], after[0])
-    assert before[2:] == after[2:]
-
-
 def test_numpy_integer_actions_are_accepted():
     env = make_env("navigation", n_agents=2)
     env.reset(seed=0)

@@ -69,3 +69,28 @@ def test_same_seed_same_trajectory_different_seed_different_start(world):
 
     np.testing.assert_array_equal(states(3), states(3))
     assert not np.allclose(states(3)[0], states(4)[0])
+
+
+def _snapshot(env):
+    d = env.data
+    arrays = (d.qpos.copy(), d.qvel.copy(), d.ctrl.copy(), d.eq_active.copy(), d.mocap_pos.copy())
+    return arrays, (d.time, env.step_count, list(env.agents))
+
+
+@pytest.mark.parametrize("world", sorted(WORLDS))
+def test_unknown_or_missing_agents_and_non_dicts_raise_and_leave_the_world_untouched(world):
+    env = make_env(world, n_agents=2)
+    env.reset(seed=0)
+    good = {a: env.action_space(a).sample() for a in env.agents}
+    env.step(good)
+    before = _snapshot(env)
+    with pytest.raises(ValueError, match="robot_7"):
+        env.step(good | {"robot_7": good["robot_0"]})
+    with pytest.raises(ValueError, match=r"missing: \['robot_1'\]"):
+        env.step({"robot_0": good["robot_0"]})
+    with pytest.raises(ValueError, match="dict"):
+        env.step(list(good.values()))
+    after = _snapshot(env)
+    for x, y in zip(before[0], after[0]):
+        np.testing.assert_array_equal(x, y)
+    assert before[1] == after[1]
