@@ -74,10 +74,6 @@ class ObservationLayout:
         scale[base : base + 2 * M] = 1.0 / size
         self.scale = scale
 
-    @classmethod
-    def of(cls, cfg: NavigationConfig) -> "ObservationLayout":
-        return cls(cfg)
-
 
 class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
     """See the module docstring for the spec."""
@@ -122,7 +118,7 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
         self._qvel_slice = _as_slice(self._qvel_adr)
         self._self_distance = np.diag(np.full(n, np.inf))
         self._rows = np.arange(n)[:, None]
-        self._layout = ObservationLayout.of(cfg)  # a robot is never its own neighbour
+        self._layout = ObservationLayout(cfg)  # a robot is never its own neighbour
         self._labeller = NavigationLabeller(n)
         # Contacts that count as collisions: with robots, walls and obstacles.
         self._collides = np.isin(world.geom_kind, (KIND_ROBOT, KIND_STATIC))
