@@ -22,36 +22,15 @@ def test_make_env_spaces_and_intents():
     assert env.heavy.sum() == 3 and len(env.heavy) == 10
 
 
-def test_every_model_element_has_a_unique_name():
-    env = make_env("collection", n_agents=3)
-    m = env.model
-    for kind, count in (
-        ("body", m.nbody), ("geom", m.ngeom), ("joint", m.njnt), ("actuator", m.nu), ("site", m.nsite),
-        ("equality", m.neq),
-    ):
-        names = [getattr(m, kind)(i).name for i in range(count)]
-        assert all(names), f"unnamed {kind}: {names}"
-        assert len(set(names)) == len(names), f"duplicate {kind} names"
+def test_one_switched_off_connect_per_robot_and_resource():
+    m = make_env("collection", n_agents=3).model
     assert m.neq == 3 * 10 and m.nu == 2 * 3
     assert {m.equality(i).name for i in range(m.neq)} == {f"grip_{i}_{r}" for i in range(3) for r in range(10)}
     assert (m.eq_type == mujoco.mjtEq.mjEQ_CONNECT).all()
     assert not m.eq_active0.any()  # every grip starts switched off
 
 
-def _rollout(seed, steps=40):
-    env = make_env("collection", n_agents=4)
-    env.reset(seed=seed)
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(steps):
-        env.step({a: int(rng.integers(6)) for a in env.agents})
-        out.append(np.concatenate([env.positions.ravel(), env.resource_positions.ravel(), env.grip]))
-    return np.array(out)
-
-
-def test_same_seed_same_trajectory_different_seed_different_layout():
-    np.testing.assert_array_equal(_rollout(3), _rollout(3))
-    assert not np.allclose(_rollout(3)[0], _rollout(4)[0])
+# Names, determinism (grips are in the state) and spaces: tests/test_worlds.py.
 
 
 def test_infos_carry_what_a_labeller_needs():

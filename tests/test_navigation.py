@@ -20,32 +20,15 @@ def test_make_env_exposes_model_data_and_frame_skip():
     assert env.intents == ("Navigate", "Avoid", "Wait", "Replan")
 
 
-def test_every_model_element_has_a_unique_name():
-    env = make_env("navigation", n_agents=4)
-    m = env.model
-    for kind, count in (("body", m.nbody), ("geom", m.ngeom), ("joint", m.njnt), ("actuator", m.nu), ("site", m.nsite)):
-        names = [getattr(m, kind)(i).name for i in range(count)]
-        assert all(names), f"unnamed {kind}: {names}"
-        assert len(set(names)) == len(names), f"duplicate {kind} names"
+# Names, determinism and spaces of every world: tests/test_worlds.py.
+
+
+def test_two_actuators_and_two_sensors_per_robot():
+    m = make_env("navigation", n_agents=4).model
     assert m.nu == 2 * 4 and m.nsensor == 2 * 4
 
 
-def _rollout(env, seed, steps=40):
-    env.reset(seed=seed)
-    rng = np.random.default_rng(seed)
-    positions = []
-    for _ in range(steps):
-        if not env.agents:
-            break
-        env.step({a: int(rng.integers(5)) for a in env.agents})
-        positions.append(env.positions.copy())
-    return np.array(positions)
-
-
-def test_same_seed_same_trajectory_different_seed_different_start():
-    a = _rollout(make_env("navigation", n_agents=4), seed=3)
-    b = _rollout(make_env("navigation", n_agents=4), seed=3)
-    np.testing.assert_array_equal(a, b)
+def test_different_seeds_place_robots_targets_and_obstacles_differently():
     env = make_env("navigation", n_agents=4)
     env.reset(seed=1)
     first = env.positions.copy(), env.goals.copy(), env.obstacle_positions.copy()
