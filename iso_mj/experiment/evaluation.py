@@ -9,6 +9,7 @@ from typing import Callable
 import numpy as np
 
 from iso_mj.envs.base import MujocoParallelEnv
+from iso_mj.experiment.metrics import average_cumulative_reward, task_success_rate
 
 Policy = Callable[[MujocoParallelEnv], dict]
 
@@ -25,14 +26,14 @@ class EpisodeSummary:
     seconds: float = 0.0
 
     @property
-    def tsr(self) -> float:
-        """Task success rate: the share of episodes that succeeded."""
-        return float(np.mean(self.successes)) if self.successes else float("nan")
+    def tsr(self) -> float | None:
+        """Task success rate: the share of episodes that succeeded (None before any episode)."""
+        return task_success_rate(self.successes)
 
     @property
-    def mean_return(self) -> float:
-        """Mean over episodes of the team return (summed over robots and steps)."""
-        return float(np.mean(self.returns)) if self.returns else float("nan")
+    def mean_return(self) -> float | None:
+        """ACR: the mean over episodes of the team return (None before any episode)."""
+        return average_cumulative_reward(self.returns)
 
     @property
     def steps_per_second(self) -> float:
