@@ -9,9 +9,8 @@ from typing import Callable
 import numpy as np
 
 from iso_mj.envs.base import MujocoParallelEnv
+from iso_mj.envs.heuristics import Policy
 from iso_mj.experiment.metrics import average_cumulative_reward, task_success_rate
-
-Policy = Callable[[MujocoParallelEnv], dict]
 
 
 @dataclass
