@@ -30,9 +30,14 @@ def parse_overrides(pairs: list[str] | None) -> dict[str, Any]:
     return out
 
 
-def _fail(error: Exception) -> None:
-    console.print(f"[red]error:[/red] {error}")
-    raise typer.Exit(2)
+def _fail(error: Exception, code: int = 2) -> None:
+    """One line on stderr naming the problem, then exit `code` (2: bad input).
+
+    Written with plain ``typer.echo``, not rich: rich wraps at the terminal's width, so the
+    same error would read differently (and break mid-word) on every terminal."""
+    message = " ".join(str(error).split())  # one line, whatever the error's own newlines
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(code)
 
 
 @app.command("env")
@@ -317,8 +322,7 @@ def train_command(
     except (ConfigError, CheckpointError) as error:
         _fail(error)
     except RunError as error:
-        console.print(f"[red]run stopped:[/red] {error}")
-        raise typer.Exit(1)
+        _fail(RuntimeError(f"run stopped: {error}"), code=1)
     table = Table(title=f"{algo} on {scenario}, {agents} robots, {summary['env_steps']} env steps (seed {seed})")
     for key in ("tsr", "acr", "ce", "cs", "intent_accuracy", "env_steps_per_s"):
         table.add_column(key, justify="right")
@@ -388,3 +392,7 @@ def replay_command(
         return
     subprocess.Popen(command, start_new_session=True)
     console.print(f"opened {path} in the Rerun viewer ({command[0]})")
+
+
+if __name__ == "__main__":  # python -m iso_mj.cli
+    app(prog_name="iso-mj")

@@ -32,4 +32,25 @@ def test_labels_collect_writes_a_dataset_and_fails_fast_on_a_bad_path(tmp_path):
     assert load_dataset(out).meta["policy"] == "noisy:0.5"
     missing = tmp_path / "nowhere" / "nav.npz"
     bad = cli.invoke(app, ["labels", "collect", "--scenario", "navigation", "--out", str(missing)])
-    assert bad.exit_code == 2 and "does not exist" in bad.output and not missing.parent.exists()
+    assert bad.exit_code == 2 and not missing.parent.exists()
+    # what a user sees: exactly one line on stderr, the same at any terminal width
+    lines = bad.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "does not exist" in lines[0], bad.stderr
+
+
+def test_errors_are_one_line_whatever_the_terminal_width(tmp_path):
+    missing = tmp_path / ("a-very-long-folder-name-" * 6) / "nav.npz"
+    for columns in ("20", "400"):
+        bad = cli.invoke(app, ["labels", "collect", "--scenario", "navigation", "--out", str(missing)],
+                         env={"COLUMNS": columns})
+        assert bad.exit_code == 2
+        assert bad.stderr.count("\n") == 1 and str(missing.parent) in bad.stderr, bad.stderr
+
+
+def test_python_dash_m_runs_the_cli():
+    import subprocess
+    import sys
+
+    for module in ("iso_mj", "iso_mj.cli"):
+        done = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0 and "train" in done.stdout and "labels" in done.stdout, (module, done.stderr)
