@@ -197,6 +197,9 @@ LEARNERS: dict[str, LearnerEntry] = {}
 # Learners that live in their own module register on import; make_learner imports them on demand.
 _MODULES: dict[str, str] = {"iso_magcg": "iso_mj.learners.iso_magcg"}
 
+# The baselines of issue 13 (QMIX, QTRAN, MADDPG, COMA), one module each
+_MODULES.update({"qmix": "iso_mj.learners.qmix"})
+
 
 def register(name: str, config_cls: type[LearnerConfig]) -> Callable[[type[Learner]], type[Learner]]:
     """Class decorator: ``@register("iso_magcg", ISOMAGCGConfig)``."""
