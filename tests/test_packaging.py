@@ -54,3 +54,47 @@ def test_installed_wheel_runs_outside_the_checkout(wheel, tmp_path):
     result = subprocess.run([str(python), "-c", script], cwd=tmp_path, capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
     assert "ok navigation_v0" in result.stdout
+
+
+def _locked() -> dict[str, tuple[str, list[str]]]:
+    """{name: (version, hashes)} from requirements.lock."""
+    import re
+
+    pins: dict[str, tuple[str, list[str]]] = {}
+    name = None
+    for line in (ROOT / "requirements.lock").read_text().splitlines():
+        if m := re.match(r"^([A-Za-z0-9_.\-]+)==(\S+)", line):
+            name = re.sub(r"[-_.]+", "-", m.group(1)).lower()
+            pins[name] = (m.group(2), [])
+        elif name and (h := re.search(r"--hash=sha256:([0-9a-f]{64})", line)):
+            pins[name][1].append(h.group(1))
+    return pins
+
+
+def test_the_lock_pins_every_dependency_with_hashes_and_the_cpu_torch():
+    import re
+    import tomllib
+
+    locked = _locked()
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    wanted = project["dependencies"] + project["optional-dependencies"]["dev"]
+    for requirement in wanted:
+        name = re.sub(r"[-_.]+", "-", re.match(r"[A-Za-z0-9_.\-]+", requirement).group(0)).lower()
+        assert name in locked, f"{name} (from pyproject.toml) is not in requirements.lock"
+    assert all(hashes for _, hashes in locked.values()), "every locked file needs a hash"
+    assert locked["torch"][0].endswith("+cpu"), "the lock must hold torch's CPU build"
+    assert not any(name.startswith("nvidia-") for name in locked), "a CUDA dependency crept into the lock"
+
+
+@pytest.mark.skipif(bool(__import__("os").environ.get("ISO_MJ_UNLOCKED")),
+                    reason="make test-latest runs the suite on the newest versions, off the lock on purpose")
+def test_the_installed_environment_is_the_lock():
+    """What `make test` installs is exactly what the lock says (a drifted venv fails here)."""
+    from importlib import metadata
+
+    for name, (version, _) in _locked().items():
+        try:
+            installed = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            pytest.fail(f"{name}=={version} is locked but not installed")
+        assert installed == version, f"{name}: installed {installed}, locked {version}"

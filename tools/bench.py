@@ -98,17 +98,20 @@ def bench_env_overhead(world: str, sizes: list[int], steps: int, repeats: int) -
 
 
 def bench_against_mpe(sizes: list[int], steps: int, repeats: int) -> None:
+    from iso_mj.envs.external import simple_spread_module
+
     try:
-        from mpe2 import simple_spread_v3
-    except ImportError:
-        print("\n## mpe: skipped (pip install mpe2)")
+        spread = simple_spread_module()
+    except ImportError as error:
+        print(f"\n## mpe: skipped ({error})")
         return
-    print("\n## navigation_v0 vs MPE simple_spread_v3 (mpe2), random actions, env steps/s; goal >= 10x at 4, >= 50x at 20")
+    name = spread.__name__.rsplit(".", 1)[-1]
+    print(f"\n## navigation_v0 vs MPE {name} (mpe2), random actions, env steps/s; goal >= 10x at 4, >= 50x at 20")
     print(f"{'N':>5} {'ours steps/s':>13} {'MPE steps/s':>12} {'ratio':>7}")
     for n in sizes:
         ours = make_env("navigation", n_agents=n, seed=0, max_steps=100_000)
         our_actions = random_action_dicts(ours, 256, seed=n)
-        mpe = simple_spread_v3.parallel_env(N=n, max_cycles=100_000, continuous_actions=False)
+        mpe = spread.parallel_env(N=n, max_cycles=100_000, continuous_actions=False)
         mpe.reset(seed=0)
         mpe_actions = [{a: mpe.action_space(a).sample() for a in mpe.agents} for _ in range(256)]
         best_ours, best_mpe = np.inf, np.inf

@@ -39,6 +39,7 @@ import torch
 from iso_mj.atomic import atomic_write
 from iso_mj.intent.dataset import LabelledDataset, load_dataset
 from iso_mj.models.gain import GAIN, GAINConfig
+from iso_mj.provenance import provenance
 
 __all__ = [
     "CHECKPOINT_FORMAT",
@@ -430,6 +431,7 @@ def train_gain(
         "data": {"train": str(data_path), "val": None if val_path is None else str(val_path),
                  "world": ds.meta.get("world"), "train_episodes": len(train_rows), "val_episodes": len(val_rows)},
         "seed": seed,
+        "provenance": provenance(),
     }
     _atomic_write(out / "metrics.json", lambda f: f.write(json.dumps(result, indent=2).encode()))
     _plot_confusion(val_metrics, out / "confusion.png", f"GAIN {ds.meta.get('world', '')} validation")
@@ -462,7 +464,7 @@ def evaluate_gain(
     rows = list(ds.episodes().values())
     y, p, loss = _predict_episodes(model, data, rows, batch)
     metrics = classification_metrics(y, p, ds.intents)
-    metrics.update(loss=loss, checkpoint=str(checkpoint), data=str(data_path))
+    metrics.update(loss=loss, checkpoint=str(checkpoint), data=str(data_path), provenance=provenance())
     if out_dir is not None:
         o = Path(out_dir)
         _atomic_write(o / "metrics.json", lambda f: f.write(json.dumps(metrics, indent=2).encode()))
