@@ -3,16 +3,36 @@
 Defaults live here, once; `scenarios/<world>.yaml` overrides them, and keyword
 overrides (from `make_env` or the CLI) override the YAML. Every model forbids unknown
 keys, so a typo is an error that names the field and lists the allowed ones.
+
+Values are checked for sanity, not only for type: every number must be finite (no inf or
+NaN anywhere), everything placed must fit inside the arena, and the physics limits keep
+MuJoCo's contacts resolved:
+
+- timestep <= 0.01 s: MuJoCo's contacts (and collection's hitches) use solref time constant
+  0.02 s, and MuJoCo needs timestep <= time constant / 2; above it, it silently softens
+  every contact (robots sink into each other and into walls).
+- speeds <= 10 m/s: with the timestep limit a body moves at most 0.1 m per physics step,
+  half a wall's thickness (0.2 m) and under half a robot's radius (0.25 m), so nothing
+  passes through a wall or another body between two contact checks.
+- masses of collection resources in [0.01, 1000] kg, within a factor of about 500 of a
+  robot's 4.5 kg: extreme ratios make MuJoCo's contact solver ill-conditioned (1e12 kg
+  against 1e-12 kg set mjWARN_BADQACC within 2 s of simulated time).
+
+A step that still goes wrong raises `iso_mj.sim.PhysicsError` (see `iso_mj.envs.base`).
 """
 
 from __future__ import annotations
 
 from typing import Any, TypeVar
 
+import math
+
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from iso_mj.resources import scenario_yaml
+
+NAVIGATION_WALL_MARGIN = 0.3  # placement keeps bodies this far off the walls (navigation.py)
 
 
 class ConfigError(ValueError):
@@ -20,7 +40,7 @@ class ConfigError(ValueError):
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
 
 
 class WorldConfig(_Strict):
@@ -29,7 +49,9 @@ class WorldConfig(_Strict):
     n_agents: int = Field(4, ge=1, le=256, description="Number of robots.")
     seed: int = Field(0, ge=0, description="Seed of the first reset when reset() gets none.")
     max_steps: int = Field(200, ge=1, le=100_000, description="Env steps before truncation.")
-    timestep: float = Field(0.01, gt=0.0, le=0.05, description="MuJoCo timestep (s).")
+    timestep: float = Field(0.01, gt=0.0, le=0.01, description=(
+        "MuJoCo timestep (s); at most 0.01, half the contacts' solref time constant (0.02 s), above which "
+        "MuJoCo softens every contact."))
     frame_skip: int = Field(10, ge=1, le=100, description="Physics steps per env step.")
     arena_size: float = Field(20.0, gt=2.0, le=500.0, description="Side of the square arena (m).")
     intent_labels: bool = Field(True, description="Compute the online intention label of each robot in infos.")
@@ -41,8 +63,8 @@ class NavigationConfig(WorldConfig):
     n_obstacles: int = Field(6, ge=0, le=200, description="Random cylinders placed at each reset.")
     obstacle_radius: tuple[float, float] = Field((0.4, 0.9), description="Smallest and largest obstacle radius (m).")
     target_radius: float = Field(0.5, gt=0.0, le=5.0, description="A robot within this distance of its target has reached it (m).")
-    max_speed: float = Field(2.0, gt=0.0, le=10.0, description="Speed of a move command (m/s).")
-    min_start_goal_distance: float = Field(4.0, ge=0.0, description="Targets are at least this far from their robot's start (m).")
+    max_speed: float = Field(2.0, gt=0.0, le=10.0, description="Speed of a move command (m/s); at most 10, so a robot moves <= 0.1 m (half a wall's thickness) per physics step.")
+    min_start_goal_distance: float = Field(4.0, ge=0.0, description="Targets are at least this far from their robot's start (m); a layout that cannot meet it is refused (PlacementError), never relaxed.")
     n_neighbours: int = Field(3, ge=0, le=32, description="Nearest robots in each observation (zero-padded).")
     n_obstacles_observed: int = Field(3, ge=0, le=32, description="Nearest obstacles in each observation (zero-padded).")
     reward_target: float = Field(10.0, description="Reward on reaching the target.")
@@ -55,6 +77,19 @@ class NavigationConfig(WorldConfig):
         low, high = self.obstacle_radius
         if not 0.0 < low <= high:
             raise ValueError(f"obstacle_radius must be (low, high) with 0 < low <= high, got {self.obstacle_radius}")
+        room = self.arena_size / 2.0 - NAVIGATION_WALL_MARGIN  # what placement may use of each half-side
+        if high >= room:
+            raise ValueError(f"obstacle_radius {high} does not fit in a {self.arena_size:g} m arena; "
+                             f"it must be below {room:g} m (arena_size / 2 - {NAVIGATION_WALL_MARGIN})")
+        if self.target_radius >= room:
+            raise ValueError(f"target_radius {self.target_radius} does not fit in a {self.arena_size:g} m arena; "
+                             f"it must be below {room:g} m")
+        # A start lies in the square of half-side room - 0.25 (a robot's radius), a target in
+        # that of half-side room - target_radius: the farthest apart they can be is corner to corner.
+        reach = math.sqrt(2.0) * (2.0 * room - 0.25 - self.target_radius)
+        if self.min_start_goal_distance >= reach:
+            raise ValueError(f"min_start_goal_distance {self.min_start_goal_distance:g} m cannot be met in a "
+                             f"{self.arena_size:g} m arena (the farthest a target can be is {reach:.3g} m)")
         return self
 
 
@@ -69,9 +104,9 @@ class DefenseConfig(WorldConfig):
     ring_radius: float = Field(6.0, gt=0.0, le=100.0, description="Area-control ring around the base (m).")
     spawn_radius: float = Field(5.0, gt=0.0, le=100.0, description="Defenders start within this distance of the base centre, outside the base (m).")
     max_force: float = Field(10.0, gt=0.0, le=200.0, description="Defender force at a unit command (N).")
-    max_speed: float = Field(2.5, gt=0.0, le=10.0, description="Defender speed at a unit force command (m/s); joint damping = max_force / max_speed.")
+    max_speed: float = Field(2.5, gt=0.0, le=10.0, description="Defender speed at a unit force command (m/s); joint damping = max_force / max_speed. At most 10: <= 0.1 m (half a wall's thickness) per physics step.")
     intruder_force: float = Field(6.0, gt=0.0, le=200.0, description="Intruder force at a unit command (N).")
-    intruder_speed: float = Field(1.5, gt=0.0, le=10.0, description="Intruder top speed (m/s); damping = intruder_force / intruder_speed.")
+    intruder_speed: float = Field(1.5, gt=0.0, le=10.0, description="Intruder top speed (m/s); damping = intruder_force / intruder_speed. At most 10, as max_speed.")
     dodge_radius: float = Field(3.0, ge=0.0, le=50.0, description="An intruder dodges the nearest defender closer than this (m).")
     dodge_gain: float = Field(1.5, ge=0.0, le=10.0, description="Weight of the dodge against heading for the base (0: no dodging).")
     capture_margin: float = Field(0.05, ge=0.0, le=1.0, description="Contact margin (= gap) of intruder geoms: MuJoCo lists a defender contact from this surface distance, forces start at touch (m).")
@@ -107,11 +142,11 @@ class CollectionConfig(WorldConfig):
     n_resources: int = Field(10, ge=1, le=64, description="Resources placed at random each reset.")
     n_heavy: int = Field(3, ge=0, le=64, description="How many of the resources are heavy (the first n_heavy).")
     light_radius: float = Field(0.2, gt=0.05, le=1.0, description="Radius of a light resource cylinder (m).")
-    light_mass: float = Field(1.0, gt=0.0, description="Mass of a light resource (kg).")
+    light_mass: float = Field(1.0, ge=0.01, le=1000.0, description="Mass of a light resource (kg); in [0.01, 1000], within ~500x of a robot's 4.5 kg, so that MuJoCo's contact solver stays well conditioned.")
     heavy_radius: float = Field(0.5, gt=0.05, le=2.0, description="Radius of a heavy resource cylinder (m); wide enough for two robots side by side.")
-    heavy_mass: float = Field(6.5, gt=0.0, description="Mass of a heavy resource (kg): with its friction (32 N at 6.5 kg), more than one robot's wheels can push (30 N), less than two.")
+    heavy_mass: float = Field(6.5, ge=0.01, le=1000.0, description="Mass of a heavy resource (kg): with its friction (32 N at 6.5 kg), more than one robot's wheels can push (30 N), less than two. In [0.01, 1000], as light_mass.")
     resource_friction: float = Field(0.5, gt=0.0, le=2.0, description="Sliding friction of resources on the floor (their geoms take priority over the floor's).")
-    depot_position: tuple[float, float] = Field((0.0, 0.0), description="Centre of the depot disc (m).")
+    depot_position: tuple[float, float] = Field((0.0, 0.0), description="Centre of the depot disc (m); the whole disc must lie inside the arena.")
     depot_radius: float = Field(2.0, gt=0.1, le=10.0, description="A resource whose centre is inside this disc is delivered (m).")
     drive_torque: float = Field(1.2, gt=0.0, le=1.2, description="Wheel torque of forward/backward (N m; the motors' ctrlrange is 1.2).")
     turn_torque: float = Field(0.8, gt=0.0, le=1.2, description="Wheel torque (opposite signs) of turning in place (N m).")
@@ -127,6 +162,11 @@ class CollectionConfig(WorldConfig):
     def _heavy_count(self) -> "CollectionConfig":
         if self.n_heavy > self.n_resources:
             raise ValueError(f"n_heavy ({self.n_heavy}) must be <= n_resources ({self.n_resources})")
+        half = self.arena_size / 2.0
+        x, y = self.depot_position
+        if max(abs(x), abs(y)) + self.depot_radius > half:
+            raise ValueError(f"the depot (centre {self.depot_position}, radius {self.depot_radius:g} m) must lie inside "
+                             f"the arena (|x|, |y| + depot_radius <= arena_size / 2 = {half:g} m)")
         return self
 
 

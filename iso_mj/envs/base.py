@@ -13,6 +13,14 @@ composer tasks and MPE's scenarios:
 This base does everything else once for all worlds: action validation (a bad action
 raises before the world is touched), stepping with `mj_step(nstep=frame_skip)`,
 the agent list, truncation, and the PettingZoo dicts.
+
+Physics that fails loudly (as dm_control's PhysicsError): a step whose state goes
+non-finite, that sets a MuJoCo warning (mjWARN_BADQACC, mjWARN_CONTACTFULL, ...) or that
+puts a robot beyond the walls raises `iso_mj.sim.PhysicsError` from `step()`, naming the
+world, the env step and the warning. The episode is over at that point: `agents` is empty,
+`episode_stats["physics_errors"]` is 1 and `physics_error` holds the error, so a caller
+(the runner) that catches it ends the episode cleanly, counts it, drops that step's
+transition (there is none to learn from) and calls `reset()`; `step()` refuses until then.
 """
 
 from __future__ import annotations
@@ -26,7 +34,7 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from iso_mj.config import WorldConfig
-from iso_mj.sim.world import World
+from iso_mj.sim.world import PhysicsError, World
 
 ConfigT = TypeVar("ConfigT", bound=WorldConfig)
 
@@ -71,6 +79,7 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
         self._ctrl = np.zeros(self.model.nu)
         self.step_count = 0
         self.episode_stats: dict[str, float] = {}
+        self.physics_error: PhysicsError | None = None  # what ended the episode, if physics failed
 
     # ------------------------------------------------------------------ hooks
 
@@ -153,16 +162,21 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
         self._live[:] = True
         self.step_count = 0
         self.episode_stats = {"return": 0.0, "success": 0.0, "failure": 0.0}
+        self.physics_error = None
         obs = self._observations()
         infos = self._infos_with_intents()
         return dict(zip(self.agents, obs)), dict(zip(self.agents, infos))
 
     def step(self, actions: Mapping[str, Any]):
         if not self.agents:
-            raise RuntimeError(f"{self.name}: step() called with no agents in play; call reset() first")
+            ended = f" (physics failed: {self.physics_error.warning})" if self.physics_error is not None else ""
+            raise RuntimeError(f"{self.name}: step() called with no agents in play{ended}; call reset() first")
         full = self._validate_actions(actions)
         agents = self.agents
-        self.world.step(self._actions_to_ctrl(full, self._live))
+        try:
+            self.world.step(self._actions_to_ctrl(full, self._live))
+        except PhysicsError as error:
+            raise self._end_by_physics(error) from None
         self.step_count += 1
         outcome = self._after_physics()
 
@@ -200,6 +214,14 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
 
     def close(self) -> None:
         self.agents = []
+
+    def _end_by_physics(self, error: PhysicsError) -> PhysicsError:
+        """End the episode for everyone after a failed step; the located error to raise."""
+        self.physics_error = error.at(self.name, self.step_count + 1)
+        self.agents = []
+        self._live[:] = False
+        self.episode_stats["physics_errors"] = 1.0
+        return self.physics_error
 
     # ------------------------------------------------------------------ validation
 

@@ -35,6 +35,7 @@ from iso_mj.sim import (
     KIND_ROBOT,
     KIND_STATIC,
     ContactOnsets,
+    PlacementError,
     World,
     add_mocap_markers,
     attach_robots,
@@ -205,6 +206,12 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
                 )[0]
                 if np.linalg.norm(goal - start) >= cfg.min_start_goal_distance:
                     break
+            else:  # the config's constraint is met or refused, never relaxed
+                raise PlacementError(
+                    f"cannot place a target {cfg.min_start_goal_distance:g} m or more from robot_{i}'s start in a "
+                    f"{cfg.arena_size:g} m arena with {cfg.n_obstacles} obstacles (100 tries); lower "
+                    "min_start_goal_distance or use a larger arena_size"
+                )
             goals[i] = goal
         return goals
 

@@ -10,6 +10,7 @@ from iso_mj.sim.world import (
     KIND_STATIC,
     ContactOnsets,
     ContactPairs,
+    PhysicsError,
     World,
     add_mocap_markers,
     attach_robots,
@@ -19,6 +20,6 @@ from iso_mj.sim.world import (
 
 __all__ = [
     "KIND_DEPOT", "KIND_INTRUDER", "KIND_NONE", "KIND_RESOURCE", "KIND_ROBOT", "KIND_STATIC",
-    "ContactOnsets", "ContactPairs", "PlacementError", "World", "add_mocap_markers", "attach_robots",
+    "ContactOnsets", "ContactPairs", "PhysicsError", "PlacementError", "World", "add_mocap_markers", "attach_robots",
     "compile_world", "make_arena", "sample_separated",
 ]

@@ -35,6 +35,29 @@ KIND_DEPOT = 5
 
 ROBOT_PREFIX = "robot"
 
+class PhysicsError(RuntimeError):
+    """A step went wrong in MuJoCo: non-finite state, a MuJoCo warning, or a robot outside the walls.
+
+    Like dm_control's ``PhysicsError``: raised by ``World.step`` (once per env step, after all
+    substeps), never swallowed. ``world`` and ``step`` are filled in by the env that stepped
+    (``MujocoParallelEnv.step``), ``warning`` names the MuJoCo warning (``mjWARN_BADQACC``)
+    or the check that failed (``non-finite state``, ``robot outside the arena``).
+    """
+
+    def __init__(self, warning: str, detail: str, world: str | None = None, step: int | None = None):
+        self.warning, self.detail, self.world, self.step = warning, detail, world, step
+        super().__init__(str(self))
+
+    def at(self, world: str, step: int) -> "PhysicsError":
+        """The same error, located: which world, at which env step."""
+        return PhysicsError(self.warning, self.detail, world, step)
+
+    def __str__(self) -> str:
+        where = f"{self.world or 'world'}: physics failed at env step {self.step}" if self.step is not None else \
+            f"{self.world or 'world'}: physics failed"
+        return (f"{where}: {self.warning} ({self.detail}); the episode cannot go on. The config asks for more "
+                "than MuJoCo can resolve: use a smaller timestep, forces or speeds, or masses closer to the robots'")
+
 
 # --------------------------------------------------------------------------- building
 
@@ -151,15 +174,49 @@ class World:
     geom_kind: np.ndarray  # (ngeom,) KIND_* of the geom
     robot_body_ids: np.ndarray  # (n,) the body called <robot>/body
     mocap_ids: dict[str, np.ndarray] = field(default_factory=dict)  # prefix -> (k,) mocap indices
+    # |x|, |y| a robot's centre may reach: the walls' outer face (inf for an arena without walls).
+    robot_bound: float = np.inf
+
+    def __post_init__(self) -> None:
+        self._warnings = self.data.warning.number  # a live view of MuJoCo's warning counters
 
     @property
     def n_robots(self) -> int:
         return len(self.robot_names)
 
     def step(self, ctrl: np.ndarray) -> None:
-        """Write all actuator commands as one array, then advance `frame_skip` physics steps."""
+        """Write all actuator commands as one array, advance `frame_skip` physics steps, then
+        check them (`check_physics`): PhysicsError if they went wrong."""
         self.data.ctrl[:] = ctrl
         mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
+        self.check_physics()
+
+    def check_physics(self) -> None:
+        """PhysicsError if a MuJoCo warning was raised since the last reset (mjWARN_BADQACC:
+        MuJoCo silently reset the state; mjWARN_CONTACTFULL: contacts were dropped; ...), the
+        state is not finite, or a robot's centre is beyond the walls' outer face.
+
+        Three vectorised reads, a few microseconds: cheap enough for every env step (not per
+        substep; MuJoCo's counters and a non-finite state persist, so nothing is missed)."""
+        data = self.data
+        if self._warnings.any():
+            code = int(np.flatnonzero(self._warnings)[0])
+            name = mujoco.mjtWarning(code).name
+            info = int(data.warning[code].lastinfo)
+            raise PhysicsError(name, f"at DOF {info}" if name.startswith("mjWARN_BADQ") else f"MuJoCo's info {info}")
+        if not np.isfinite(data.qpos.sum() + data.qvel.sum()):
+            bad = np.flatnonzero(~np.isfinite(data.qpos))
+            what = f"qpos[{int(bad[0])}] = {data.qpos[bad[0]]}" if len(bad) else "qvel is not finite"
+            raise PhysicsError("non-finite state", what)
+        if self.robot_bound < np.inf:
+            xy = np.abs(data.xpos[self.robot_body_ids, :2])
+            if xy.max() > self.robot_bound:
+                i = int(np.argmax(xy.max(axis=1)))
+                raise PhysicsError(
+                    "robot outside the arena",
+                    f"{self.robot_names[i]} at ({data.xpos[self.robot_body_ids[i], 0]:.2f}, "
+                    f"{data.xpos[self.robot_body_ids[i], 1]:.2f}) m, beyond the walls at +-{self.robot_bound:.2f} m",
+                )
 
     def contacts(self) -> ContactPairs:
         """The current robot contacts, read from `data.contact` with numpy."""
@@ -264,6 +321,11 @@ def compile_world(
         for start, code in kinds.items():
             if name.startswith(start):
                 kind[g] = code
+    try:
+        east = model.geom("wall_east").id
+        bound = float(model.geom_pos[east, 0] + model.geom_size[east, 0])  # the walls' outer face
+    except KeyError:
+        bound = np.inf
     world = World(
         model=model,
         data=data,
@@ -272,6 +334,7 @@ def compile_world(
         geom_owner=owner,
         geom_kind=kind,
         robot_body_ids=np.array([model.body(f"{r}/body").id for r in robot_names], dtype=np.int64),
+        robot_bound=bound,
     )
     for prefix in mocap_prefixes:
         bodies = [model.body(b).id for b in range(model.nbody) if model.body(b).name.startswith(f"{prefix}_")]
