@@ -46,6 +46,7 @@ __all__ = [
     "epsilon_greedy",
     "hard_update",
     "masked_mean",
+    "mlp",
     "soft_update",
     "transition_rows",
 ]
@@ -54,6 +55,16 @@ __all__ = [
 # ---------------------------------------------------------------------------
 # Small helpers
 # ---------------------------------------------------------------------------
+
+
+def mlp(inp: int, hidden: tuple[int, ...], out: int) -> nn.Sequential:
+    """Linear-ReLU stack ending in a Linear."""
+    layers: list[nn.Module] = []
+    for h in hidden:
+        layers += [nn.Linear(inp, h), nn.ReLU()]
+        inp = h
+    layers.append(nn.Linear(inp, out))
+    return nn.Sequential(*layers)
 
 
 def masked_mean(x: Tensor, m: Tensor) -> Tensor:
