@@ -198,7 +198,8 @@ LEARNERS: dict[str, LearnerEntry] = {}
 _MODULES: dict[str, str] = {"iso_magcg": "iso_mj.learners.iso_magcg"}
 
 # The baselines of issue 13 (QMIX, QTRAN, MADDPG, COMA), one module each
-_MODULES.update({"qmix": "iso_mj.learners.qmix"})
+_MODULES.update({"qmix": "iso_mj.learners.qmix", "qtran": "iso_mj.learners.qtran",
+                 "maddpg": "iso_mj.learners.maddpg", "coma": "iso_mj.learners.coma"})
 
 
 def register(name: str, config_cls: type[LearnerConfig]) -> Callable[[type[Learner]], type[Learner]]:
