@@ -88,8 +88,9 @@ def test_agea_weights_match_a_hand_computation_and_sum_to_one():
     assert v_wo.tolist() == [[8.0, 12.0], [10.0, 14.0], [6.0, 10.0]]
     eps = 0.01
     c = contributions(v_full, v_wo, present, eps)
-    expect_c = np.array([(7 + 9) / 2, (5 + 7) / 2, (9 + 11) / 2]) / (18 + eps)
-    np.testing.assert_allclose(c.numpy(), expect_c, rtol=1e-6)
+    marginal = np.array([(7 + 9) / 2, (5 + 7) / 2, (9 + 11) / 2])  # 8, 6, 10
+    expect_c = (marginal - marginal.mean()) / (marginal.std() + eps * 18 + 1e-6)
+    np.testing.assert_allclose(c.numpy(), expect_c, rtol=1e-5)
     w = agea_weights(c, tau=0.5)
     e = np.exp(expect_c / 0.5)
     np.testing.assert_allclose(w.numpy(), e / e.sum(), rtol=1e-6)
@@ -97,11 +98,41 @@ def test_agea_weights_match_a_hand_computation_and_sum_to_one():
     # an agent that is in play nowhere gets weight 0, the rest still sum to 1
     w2 = agea_weights(c, tau=1.0, active=torch.tensor([True, False, True]))
     assert float(w2[1]) == 0.0 and math.isclose(float(w2.sum()), 1.0, rel_tol=1e-6)
-    # negative returns keep the sign of the marginal contribution (|V(N)| in the denominator)
+    # negative marginals reverse the ranking: the robot whose absence helps most ranks last
     c_neg = contributions(-v_full, -v_wo, present, eps)
-    assert (c_neg < 0).all()
+    np.testing.assert_allclose(c_neg.numpy(), -expect_c, rtol=1e-5, atol=1e-6)
     phi = potential(w, torch.tensor([1.0, 2.0, 3.0]), torch.tensor([0.5, 0.0, 0.5]), mu=0.2)
     assert math.isclose(float(phi), float((w * torch.tensor([1.0, 2.0, 3.0])).sum()) - 0.1, rel_tol=1e-6)
+
+
+def _game(marginals: list[float], team_value: float, B: int = 8):
+    """A hand-built game: V(N) = team_value in every sample, V(N \\ i) = V(N) - marginal_i."""
+    v_full = torch.full((B,), team_value)
+    v_wo = v_full[None] - torch.tensor(marginals)[:, None]
+    return v_full, v_wo, torch.ones(B, len(marginals), dtype=torch.bool)
+
+
+def test_agea_robots_that_contribute_equally_get_equal_weights():
+    for team_value in (10.0, 0.0, -3.0):
+        v_full, v_wo, live = _game([2.0, 2.0, 2.0, 2.0], team_value)
+        w = agea_weights(contributions(v_full, v_wo, live, 0.01), tau=1.0)
+        np.testing.assert_allclose(w.numpy(), 0.25, rtol=1e-6)
+
+
+def test_agea_a_robot_that_contributes_nothing_gets_the_smallest_weight():
+    v_full, v_wo, live = _game([3.0, 0.0, 2.5, 3.5], 5.0)
+    w = agea_weights(contributions(v_full, v_wo, live, 0.01), tau=1.0)
+    assert int(w.argmin()) == 1 and float(w[1]) < float(w[[0, 2, 3]].min())
+
+
+def test_agea_weights_do_not_collapse_near_a_zero_team_value():
+    # the collapse seen in training: V(N) ~ 0 and one large marginal
+    v_full, v_wo, live = _game([6.3, 0.1, -0.2, 0.05], 1e-4)
+    w = agea_weights(contributions(v_full, v_wo, live, 0.01), tau=1.0)
+    n = 4
+    bound = math.exp(2 * (n - 1) / math.sqrt(n))  # standardised values lie within +-(n-1)/sqrt(n)
+    assert float(w.max() / w.min()) <= bound + 1e-6 and float(w.max()) < 0.9
+    assert int(w.argmax()) == 0
 
 
 def test_masking_an_agent_changes_v_only_through_that_agent():

@@ -19,11 +19,25 @@ So V(N \\ i) depends on agent i only through s, never through a_i or p_i.
 
 Contributions and weights (eq. for c_i and w_i)
 ----------------------------------------------
-    c_i = mean_b [V_b(N) - V_b(N \\ i)] / (|mean_b V_b(N)| + eps)
+The paper's c_i = (V(N) - V(N \\ i)) / V(N) divides by the team value, which sits near
+zero for much of training here (returns cross zero as shaping and step costs cancel):
+measured on navigation, c reached +-6.3 and the softmax put 0.989 of the weight on one
+robot, so the shared actor learned from one robot only. We keep the paper's numerator,
+the marginal contribution averaged over the batch where i is in play,
 
-The paper divides by V(N); returns here are often negative, so |.| keeps the sign of the
-marginal contribution.  Numerator and denominator are batch means (a per-sample ratio
-explodes where V_b(N) ~ 0).  The mean over b runs over the samples where i is in play.
+    m_i = mean_b [V_b(N) - V_b(N \\ i)]
+
+and put it on the scale of its own spread across the robots in play:
+
+    c_i = (m_i - mean_j m_j) / (std_j m_j + eps * mean_b |V_b(N)| + 1e-6)
+
+Softmax ignores the shift, so only the scale differs from the paper: the ranking of the
+robots is the paper's, and the weights are the same whatever the sign or size of V(N).
+Robots that contribute equally get c = 0 and equal weights; a robot that contributes
+nothing, beside others that do, gets the lowest c. Standardised values of n robots lie
+within +-(n - 1)/sqrt(n), which bounds how far the weights can spread (at n = 4 and
+tau = 1 the largest weight is at most about 20x the smallest); spreads below eps of the
+team value count as noise and give uniform weights.
 
     w_i = exp(c_i / tau) / sum_j exp(c_j / tau)     (over agents in play in the batch)
 
@@ -77,12 +91,19 @@ def coalition_values(critic: Critic, state: Tensor, slots: Tensor, present: Tens
 
 
 def contributions(v_full: Tensor, v_without: Tensor, live: Tensor, eps: float) -> Tensor:
-    """c_i (N,) from V(N) (B,), V(N \\ i) (N, B) and live (B, N); 0 for agents never in play."""
+    """c_i (N,) from V(N) (B,), V(N \\ i) (N, B) and live (B, N): the marginal contributions,
+    centred and divided by their spread across robots (module docstring); 0 for robots
+    never in play."""
     w = live.T.to(v_full.dtype)  # (N, B)
     n = w.sum(-1)
+    active = n > 0
     marginal = ((v_full[None] - v_without) * w).sum(-1) / n.clamp_min(1.0)
-    denom = v_full.mean().abs() + eps
-    return torch.where(n > 0, marginal / denom, torch.zeros_like(marginal))
+    if not bool(active.any()):
+        return torch.zeros_like(marginal)
+    m = marginal[active]
+    spread = m.std(unbiased=False) if m.numel() > 1 else torch.zeros((), dtype=m.dtype)
+    scale = spread + eps * v_full.abs().mean() + 1e-6
+    return torch.where(active, (marginal - m.mean()) / scale, torch.zeros_like(marginal))
 
 
 def agea_weights(c: Tensor, tau: float, active: Tensor | None = None) -> Tensor:
