@@ -304,7 +304,9 @@ def train_command(
             learner_over.update(ABLATIONS[name])
         if heads is not None:
             learner_over["gain_heads"] = heads
-        make_env(scenario, n_agents=agents, seed=seed, **env_over)  # fail early on a bad world config
+        from iso_mj.learners.adapt import adapt_env  # value-based learners on Box worlds: DiscretiseActions
+
+        _, adapted = adapt_env(algo, make_env(scenario, n_agents=agents, seed=seed, **env_over))  # fail early on a bad world config
         run_cfg = {"steps": steps, "seed": seed, "eval_every": eval_every, **run_over}
         if num_envs is not None:
             run_cfg["num_envs"] = num_envs
@@ -313,11 +315,12 @@ def train_command(
         if record_every:
             from iso_mj.experiment.replays import EvalReplays
 
-            replays = EvalReplays(lambda: make_env(scenario, n_agents=agents, seed=seed, **env_over), out, record_every, seed)
+            replays = EvalReplays(lambda: adapt_env(algo, make_env(scenario, n_agents=agents, seed=seed, **env_over))[0],
+                                  out, record_every, seed)
             callbacks.append(replays)
-        runner = Runner(lambda i: make_env(scenario, n_agents=agents, seed=seed, **env_over), algo, run_cfg,
-                        learner_over, out=out, callbacks=callbacks, resume=resume,
-                        meta={"world": scenario.removesuffix("_v0"), "n_agents": agents})
+        runner = Runner(lambda i: adapt_env(algo, make_env(scenario, n_agents=agents, seed=seed, **env_over))[0], algo,
+                        run_cfg, learner_over, out=out, callbacks=callbacks, resume=resume,
+                        meta={"world": scenario.removesuffix("_v0"), "n_agents": agents, **adapted})
         summary = runner.run()
     except (ConfigError, CheckpointError) as error:
         _fail(error)
@@ -392,6 +395,67 @@ def replay_command(
         return
     subprocess.Popen(command, start_new_session=True)
     console.print(f"opened {path} in the Rerun viewer ({command[0]})")
+
+
+# --------------------------------------------------------------------------- learners (issue 13)
+
+
+def _learner_entries() -> tuple[dict, dict[str, str]]:
+    """Every registered learner (modules imported), and the modules that failed to import."""
+    import importlib
+
+    from iso_mj.learners.base import _MODULES, LEARNERS
+
+    broken: dict[str, str] = {}
+    for name, module in _MODULES.items():
+        try:
+            importlib.import_module(module)
+        except Exception as error:  # a learner being written must not hide the others
+            broken[name] = f"{type(error).__name__}: {error}"
+    return dict(sorted(LEARNERS.items())), broken
+
+
+def _fmt_default(value: Any) -> str:
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(map(str, value)) + "]"
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+@app.command("algos")
+def algos_command(
+    name: str = typer.Argument(None, help="A learner: its settings with defaults and descriptions."),
+) -> None:
+    """List every learner with its capabilities and defaults (how a Box world is adapted, too)."""
+    from pydantic_core import PydanticUndefined
+
+    learners, broken = _learner_entries()
+    if name is not None:
+        if name not in learners:
+            known = ", ".join(sorted(set(learners) | set(broken)))
+            _fail(ValueError(f"unknown learner {name!r}: {broken[name]}" if name in broken
+                             else f"unknown learner {name!r}; known learners: {known}"))
+        entry = learners[name]
+        table = Table(title=f"{name}: {(entry.config_cls.__doc__ or '').strip().splitlines()[0]}")
+        for col in ("setting", "default", "description"):
+            table.add_column(col)
+        for field, info in entry.config_cls.model_fields.items():
+            default = "required" if info.default is PydanticUndefined else _fmt_default(info.get_default(call_default_factory=True))
+            table.add_row(field, default, info.description or "")
+        console.print(table)
+        return
+    table = Table(title="learners (iso-mj train --algo NAME; iso-mj algos NAME for every setting)")
+    for col in ("learner", "Discrete", "Box", "on-policy", "central critic", "defaults"):
+        table.add_column(col)
+    yes = lambda flag: "yes" if flag else "-"  # noqa: E731
+    for key, entry in learners.items():
+        cls = entry.cls
+        box = "yes" if cls.continuous_actions else ("via DiscretiseActions(9)" if cls.discrete_actions else "-")
+        defaults = ", ".join(f"{f}={_fmt_default(i.get_default(call_default_factory=True))}"
+                             for f, i in entry.config_cls.model_fields.items() if i.default is not PydanticUndefined)
+        table.add_row(key, yes(cls.discrete_actions), box, yes(cls.on_policy), yes(cls.centralised_critic), defaults or "-")
+    for key, why in sorted(broken.items()):
+        table.add_row(key, "?", "?", "?", "?", f"does not import: {why}")
+    console.print(table)
 
 
 if __name__ == "__main__":  # python -m iso_mj.cli

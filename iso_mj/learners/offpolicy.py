@@ -309,7 +309,7 @@ class RecurrentQConfig(LearnerConfig):
     gamma: float = Field(0.99, ge=0, le=1, description="Discount factor.")
     batch_size: int = Field(32, ge=1, description="Windows per update (pymarl: 32 episodes).")
     seq_len: int = Field(64, ge=1, description="Steps per window; BPTT length. Ours (pymarl trains whole episodes).")
-    buffer_size: int = Field(200_000, ge=1, description="Replay capacity in transitions (one world step each).")
+    buffer_size: int = Field(50_000, ge=1, description="Replay capacity in transitions (one world step each; pymarl: 5000 episodes).")
     learning_starts: int = Field(2_000, ge=0, description="Transitions stored before the first update.")
     update_every: float = Field(64.0, gt=0, description="Transitions stored per update (pymarl: one update per episode).")
     target_update_every: int = Field(200, ge=1, description="Updates between hard target copies (pymarl: 200 episodes).")
