@@ -1,12 +1,21 @@
-"""Run checkpoints: atomic writes, clear errors, and `load_policy` for replays.
+"""Run checkpoints: safe to load, atomic to write, with clear errors; `load_policy` for replays.
 
 A checkpoint is one ``torch.save`` file (``<run>/checkpoint.pt``) holding the learner's
 state (networks, optimisers, replay buffer, its numpy RNG), the torch RNG state, the
 runner's counters and per-world seed generators, and what is needed to rebuild the
 learner (its name, config and the EnvSpec).  It is written to a temporary file beside
 the target and moved over it with ``os.replace``, so a kill leaves either the old or the
-new checkpoint, never half of one.  It is our own file: loading unpickles it
-(``weights_only=False``); do not load checkpoints from untrusted sources.
+new checkpoint, never half of one (a stale temporary is removed when the run folder is
+next opened: ``run_folder.prepare_run_folder``).
+
+Loading never runs code.  The file holds only tensors and plain values (dicts, lists,
+tuples, str, int, float, bool, None) and is read with ``torch.load(weights_only=True)``,
+whose unpickler refuses any other object, so a crafted file whose ``__reduce__`` would
+call a function is refused before anything runs (CheckpointError).  Numpy arrays and
+scalars (replay buffers, RNG bit-generator states) are stored as their raw bytes in a
+uint8 tensor beside their dtype and shape (``{"__ndarray__": bytes, "dtype", "shape"}``)
+and come back bit for bit, so a resume stays exact.  ``save_checkpoint`` refuses any
+other type (TypeError naming where it is), so every file it writes can be loaded.
 """
 
 from __future__ import annotations
@@ -20,22 +29,62 @@ import torch
 
 from iso_mj.atomic import atomic_write
 from iso_mj.learners.base import EnvSpec, Learner, make_learner
+from iso_mj.safe_load import safe_torch_load
 
 FORMAT = "iso-mj-run-checkpoint"
-VERSION = 1
+VERSION = 2  # 2: weights-only (tensors and plain values); 1 was a full pickle
 
 __all__ = ["CheckpointError", "CheckpointPolicy", "load_checkpoint", "load_policy", "save_checkpoint"]
 
+_ARRAY, _SCALAR = "__ndarray__", "__npscalar__"
+_PLAIN = (str, int, float, bool, type(None))
+
 
 class CheckpointError(ValueError):
-    """A checkpoint is missing, corrupt, or does not fit the env it is used with."""
+    """A checkpoint is missing, corrupt, unsafe, or does not fit the env it is used with."""
+
+
+def encode(value: Any, where: str = "checkpoint") -> Any:
+    """`value` as tensors and plain containers only (what ``weights_only`` loading accepts)."""
+    if isinstance(value, torch.Tensor) or isinstance(value, _PLAIN):
+        return value
+    if isinstance(value, (np.ndarray, np.generic)):
+        array = np.asarray(value)
+        if array.dtype.hasobject:
+            raise TypeError(f"cannot save {where}: a numpy array of Python objects (dtype object)")
+        flat = np.ascontiguousarray(array).reshape(-1).view(np.uint8)
+        return {_SCALAR if isinstance(value, np.generic) else _ARRAY: torch.from_numpy(flat.copy()),
+                "dtype": array.dtype.str, "shape": list(array.shape)}
+    if isinstance(value, dict):
+        return {k: encode(v, f"{where}.{k}") for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        items = [encode(v, f"{where}[{i}]") for i, v in enumerate(value)]
+        return items if isinstance(value, list) else tuple(items)
+    raise TypeError(f"cannot save {where}: {type(value).__name__} is not a tensor, numpy array or plain value")
+
+
+def decode(value: Any) -> Any:
+    """The inverse of `encode`: numpy arrays and scalars back, bit for bit."""
+    if isinstance(value, dict):
+        for tag in (_ARRAY, _SCALAR):
+            if tag in value and isinstance(value[tag], torch.Tensor):
+                raw = value[tag].numpy().tobytes()
+                array = np.frombuffer(raw, dtype=np.dtype(value["dtype"])).reshape(value["shape"]).copy()
+                return array[()] if tag == _SCALAR else array
+        return {k: decode(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [decode(v) for v in value]
+    if isinstance(value, tuple):
+        return tuple(decode(v) for v in value)
+    return value
 
 
 def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    data = encode({"format": FORMAT, "version": VERSION, **payload})  # TypeError before anything is written
     with atomic_write(path) as f:
-        torch.save({"format": FORMAT, "version": VERSION, **payload}, f)
+        torch.save(data, f)
     return path
 
 
@@ -45,18 +94,15 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
         path = path / "checkpoint.pt"
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {path}")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as error:  # truncated zip, garbage, wrong pickle: all "corrupt"
-        raise CheckpointError(f"checkpoint {path} is corrupt or unreadable ({type(error).__name__}: {error})") from None
+    payload = safe_torch_load(path, "checkpoint", CheckpointError)
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not an iso-mj run checkpoint")
     if payload.get("version") != VERSION:
-        raise CheckpointError(f"{path}: checkpoint version {payload.get('version')}, this code reads {VERSION}")
+        raise CheckpointError(f"{path}: checkpoint version {payload.get('version')}, this code reads {VERSION}; retrain")
     for key in ("learner", "learner_config", "spec", "learner_state", "runner"):
         if key not in payload:
             raise CheckpointError(f"checkpoint {path} lacks {key!r}")
-    return payload
+    return decode(payload)
 
 
 def learner_from_checkpoint(payload: dict[str, Any]) -> Learner:

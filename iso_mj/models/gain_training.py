@@ -145,10 +145,9 @@ def load_gain_checkpoint(path: str | os.PathLike, map_location: str | torch.devi
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"GAIN checkpoint not found: {path}")
-    try:
-        payload = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as exc:
-        raise GAINCheckpointError(f"{path}: corrupt or unreadable GAIN checkpoint ({type(exc).__name__}: {exc})") from exc
+    from iso_mj.safe_load import safe_torch_load  # weights only: refuses anything that could run code
+
+    payload = safe_torch_load(path, "GAIN checkpoint", GAINCheckpointError)
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise GAINCheckpointError(f"{path}: not a GAIN checkpoint (no format tag {CHECKPOINT_FORMAT!r})")
     version = payload.get("format_version")
