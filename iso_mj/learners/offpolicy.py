@@ -99,9 +99,9 @@ class EpsilonSchedule:
         self.start, self.finish, self.anneal = float(start), float(finish), int(anneal_steps)
 
     def __call__(self, step: int) -> float:
-        if self.anneal <= 0:
+        if step >= self.anneal:
             return self.finish
-        frac = min(1.0, max(0, step) / self.anneal)
+        frac = max(0, step) / self.anneal
         return self.start + frac * (self.finish - self.start)
 
 

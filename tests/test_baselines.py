@@ -1,0 +1,259 @@
+"""The baselines of issue 13 (QMIX, QTRAN, MADDPG, COMA): every learner on every world through
+the runner with exact resume, and one check of each learner's core rule."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import gymnasium
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from iso_mj.cli import app
+from iso_mj.envs import make_env
+from iso_mj.envs.registry import WORLDS
+from iso_mj.envs.wrappers import DiscretiseActions
+from iso_mj.experiment.runner import Callback, train
+from iso_mj.learners.adapt import adapt_env, adapt_factory
+from iso_mj.learners.base import LEARNERS, EnvSpec, Transition, make_learner
+from iso_mj.learners.coma import COMACritic, counterfactual_advantage
+from iso_mj.learners.offpolicy import EpisodeTracker, EpsilonSchedule, StepBuffer
+from iso_mj.learners.qmix import QMixer
+from iso_mj.learners.qtran import constraint_losses
+
+BASELINES = ("qmix", "qtran", "maddpg", "coma")
+
+TINY = {
+    "qmix": dict(rnn_hidden=8, hypernet_hidden=8, mixing_embed=4, batch_size=4, seq_len=6, learning_starts=16,
+                 update_every=8, buffer_size=400, target_update_every=3, epsilon_anneal_steps=60),
+    "qtran": dict(rnn_hidden=8, transform_hidden=[8, 8], batch_size=4, seq_len=6, learning_starts=16,
+                  update_every=8, buffer_size=400, target_update_every=3, epsilon_anneal_steps=60),
+    "maddpg": dict(actor_hidden=[16, 8], critic_hidden=[16, 8], batch_size=16, learning_starts=16, update_every=8,
+                   buffer_size=400),
+    "coma": dict(rnn_hidden=8, critic_hidden=[16], rollout_len=8, critic_minibatch=8, target_update_every=3),
+}
+
+
+class Kill(Exception):
+    pass
+
+
+class KillAt(Callback):
+    def __init__(self, at: int):
+        self.at = at
+
+    def on_eval(self, record):
+        if record["eval"] == self.at:
+            raise Kill()
+
+
+def curve(path: Path) -> list[dict]:
+    return [json.loads(line) for line in (path / "metrics.jsonl").read_text().splitlines()]
+
+
+# ---------------------------------------------------------------------------- every learner x every world
+
+
+@pytest.mark.parametrize("world", sorted(WORLDS))
+@pytest.mark.parametrize("learner", BASELINES)
+def test_baseline_trains_on_every_world_and_resumes_the_same_curve(learner, world, tmp_path):
+    factory, adapted = adapt_factory(learner, lambda i: make_env(world, n_agents=3, max_steps=15))
+    box = isinstance(make_env(world, n_agents=3).action_space("robot_0"), gymnasium.spaces.Box)
+    assert bool(adapted) == (box and not LEARNERS[learner].cls.continuous_actions)
+    meta = {"world": world, "n_agents": 3, **adapted}
+    run = {"steps": 96, "seed": 3, "num_envs": 2, "eval_every": 32, "eval_episodes": 1}
+    full = train(factory, learner, run, TINY[learner], out=tmp_path / "a", meta=meta)
+    assert full["env_steps"] == 96 and full["updates"] > 0 and full["tsr"] is not None
+    cfg = json.loads((tmp_path / "a" / "config.json").read_text())
+    assert cfg["learner"] == learner and cfg["meta"].get("action_adapter") == adapted.get("action_adapter")
+    assert Path(full["checkpoint"]).is_file() and (tmp_path / "a" / "summary.json").is_file()
+    with pytest.raises(Kill):
+        train(factory, learner, run, TINY[learner], out=tmp_path / "b", callbacks=[KillAt(2)], meta=meta)
+    assert len(curve(tmp_path / "b")) == 2
+    resumed = train(factory, learner, run, TINY[learner], out=tmp_path / "b", resume=True, meta=meta)
+    assert curve(tmp_path / "b") == curve(tmp_path / "a")
+    for key in ("tsr", "acr", "env_steps", "updates", "episodes"):
+        assert resumed[key] == full[key]
+
+
+def test_no_capability_flag_rules_out_a_world_of_the_paper():
+    for world in WORLDS:
+        for learner in BASELINES:
+            env, _ = adapt_env(learner, make_env(world, n_agents=2))
+            space = env.action_space(env.possible_agents[0])
+            spec = EnvSpec(2, 4, 4, space)
+            assert LEARNERS[learner].cls.supports(spec) is None, (learner, world)
+
+
+def test_adapt_env_wraps_box_worlds_for_discrete_only_learners():
+    for learner in ("qmix", "qtran", "coma"):
+        env, record = adapt_env(learner, make_env("defense", n_agents=2))
+        assert isinstance(env, DiscretiseActions) and env.action_space("robot_0") == gymnasium.spaces.Discrete(9)
+        assert record == {"action_adapter": {"wrapper": "DiscretiseActions", "k": 9, "learner": learner}}
+    for learner, world in (("maddpg", "defense"), ("qmix", "navigation")):
+        env = make_env(world, n_agents=2)
+        assert adapt_env(learner, env) == (env, {})
+
+
+def test_cli_algos_lists_every_learner_with_capabilities_and_defaults():
+    cli = CliRunner()
+    result = cli.invoke(app, ["algos"], env={"COLUMNS": "400"})
+    assert result.exit_code == 0, result.output
+    for name in (*BASELINES, "iso_magcg", "random"):
+        assert name in result.output
+    assert "via DiscretiseActions" in result.output and "lr=0.0005" in result.output
+    detail = cli.invoke(app, ["algos", "qtran"], env={"COLUMNS": "400"})
+    assert detail.exit_code == 0 and "lambda_opt" in detail.output and "0.005" in detail.output
+    bad = cli.invoke(app, ["algos", "qmixx"])
+    assert bad.exit_code == 2 and "qmix" in bad.stderr
+
+
+# ---------------------------------------------------------------------------- shared pieces
+
+
+def test_step_buffer_windows_are_consecutive_steps_of_one_world():
+    spec = EnvSpec(2, 1, 1, gymnasium.spaces.Discrete(3))
+    buf = StepBuffer(spec, capacity=3 * 10, carry_dim=0)  # 10 steps of 3 worlds
+    for t in range(25):  # the ring wraps: steps 15..24 remain
+        obs = np.array([[[t * 10 + w]] * 2 for w in range(3)], np.float32)
+        buf.add({"obs": obs, "first": np.full(3, t % 4 == 0)})
+    w = buf.sample_windows(np.random.default_rng(0), 64, 4)
+    o = w["obs"][:, :, 0, 0]  # (L, M)
+    assert o.shape == (4, 64) and (np.diff(o, axis=0) == 10).all()  # consecutive steps, one world each
+    assert o.min() >= 150 and o.max() <= 249
+    np.testing.assert_array_equal(w["first"], (o // 10) % 4 == 0)
+    assert (buf.all()["obs"][:, 0, 0, 0] == np.arange(150, 250, 10)).all()
+
+
+def test_episode_tracker_flags_episode_starts_from_ends_and_restarts():
+    tr = EpisodeTracker()
+
+    def step(truncated, next_masks):
+        B = len(truncated)
+        z = np.zeros((B, 1))
+        return Transition(z, z, z, z, z, z, z, np.array(next_masks), z, np.array(truncated), z, None)
+
+    assert tr.first(step([False, False], [[True], [True]])).tolist() == [True, True]  # the very first step
+    assert tr.first(step([False, True], [[False], [True]])).tolist() == [False, False]
+    assert tr.first(step([False, False], [[True], [True]])).tolist() == [True, True]  # terminated / truncated
+    tr.note_reset(np.array([True, False]))
+    assert tr.first(step([False, False], [[True], [True]])).tolist() == [True, False]  # a restart by the runner
+    assert EpsilonSchedule(1.0, 0.05, 100)(50) == pytest.approx(0.525) and EpsilonSchedule(1.0, 0.05, 100)(10**6) == 0.05
+
+
+# ---------------------------------------------------------------------------- QMIX: monotonic mixing
+
+
+def test_qmix_mixing_weights_are_non_negative_so_q_tot_is_monotonic_in_every_q_i():
+    torch.manual_seed(0)
+    N, S = 4, 7
+    mixer = QMixer(N, S, 16, 8)
+    with torch.no_grad():
+        for p in mixer.parameters():
+            p.normal_(0.0, 2.0)  # weights of both signs everywhere in the hypernetworks
+    state = torch.randn(256, S)
+    w1, _, w2, _ = mixer.weights(state)
+    assert (w1 >= 0).all() and (w2 >= 0).all() and (w1 > 0).any()
+    qs = torch.randn(256, N, requires_grad=True)
+    q_tot = mixer(qs, state)
+    (grad,) = torch.autograd.grad(q_tot.sum(), qs)
+    assert (grad >= 0).all()
+    for i in range(N):
+        for delta in (1e-3, 0.5, 10.0):
+            up = qs.detach().clone()
+            up[:, i] += delta
+            assert (mixer(up, state) >= q_tot.detach() - 1e-5).all()
+    # and the mixer is not trivially constant: raising a Q_i does raise Q_tot somewhere
+    assert (mixer(qs.detach() + 1.0, state) > q_tot.detach() + 1e-3).any()
+
+
+# ---------------------------------------------------------------------------- QTRAN: the factorisation conditions
+
+
+def _matrix_game_losses(q1, q2, q_jt, v):
+    """L_opt, L_nopt over every joint action of a 2-agent matrix game (batch = joint actions)."""
+    q1, q2, q_jt = map(torch.as_tensor, (q1, q2, q_jt))
+    a1, a2 = torch.meshgrid(torch.arange(len(q1)), torch.arange(len(q2)), indexing="ij")
+    a1, a2 = a1.reshape(-1), a2.reshape(-1)
+    g1, g2 = q1.argmax(), q2.argmax()
+    n = len(a1)
+    return constraint_losses(q_sum_greedy=(q1[g1] + q2[g2]).expand(n), q_jt_greedy=q_jt[g1, g2].expand(n),
+                             q_sum_taken=q1[a1] + q2[a2], q_jt_taken=q_jt[a1, a2], v=torch.full((n,), float(v)))
+
+
+def test_qtran_constraint_losses_vanish_on_a_factorisable_game_and_not_on_a_non_factorisable_one():
+    q1, q2 = torch.tensor([1.0, 3.0, -2.0]), torch.tensor([0.5, -1.0, 2.0])
+    factorisable = q1[:, None] + q2[None, :] + 4.0  # Q_jt = Q_1 + Q_2 + const
+    l_opt, l_nopt = _matrix_game_losses(q1, q2, factorisable, v=4.0)
+    assert float(l_opt) == pytest.approx(0.0, abs=1e-10) and float(l_nopt) == pytest.approx(0.0, abs=1e-10)
+    # the paper's non-monotonic matrix game (Table 1): the optimum (0, 0) is hidden by the -12s
+    game = torch.tensor([[8.0, -12.0, -12.0], [-12.0, 0.0, 0.0], [-12.0, 0.0, 0.0]])
+    p1 = p2 = torch.tensor([-5.0, 0.1, 0.0])  # individual greedy action 1: not Q_jt's argmax
+    for v in np.linspace(-30, 30, 121):
+        l_opt, l_nopt = _matrix_game_losses(p1, p2, game, v=v)
+        assert float(l_opt) + float(l_nopt) > 1e-2, v
+    # and the losses do not vanish for a wrong V on the factorisable game either
+    assert float(sum(_matrix_game_losses(q1, q2, factorisable, v=0.0))) > 1.0
+
+
+# ---------------------------------------------------------------------------- MADDPG: who sees what
+
+
+def test_maddpg_critic_sees_all_actions_and_each_actor_only_its_own_observation():
+    N, d, S, A = 3, 5, 6, 4
+    spec = EnvSpec(N, d, S, gymnasium.spaces.Discrete(A))
+    learner = make_learner("maddpg", spec, {"actor_hidden": [8], "critic_hidden": [8]}, seed=0)
+    obs = torch.randn(2, N, d, requires_grad=True)
+    out = learner.actor_out(obs)
+    for i in range(N):
+        (g,) = torch.autograd.grad(out[:, i].sum(), obs, retain_graph=True)
+        assert g[:, i].abs().sum() > 0
+        assert (g[:, [j for j in range(N) if j != i]] == 0).all()
+    state = torch.randn(2, S)
+    actions = torch.softmax(torch.randn(2, N, A), -1).requires_grad_(True)
+    q = learner.q_values(state, actions, torch.ones(2, N, dtype=torch.bool))
+    assert q.shape == (2, N)
+    for i in range(N):
+        (g,) = torch.autograd.grad(q[:, i].sum(), actions, retain_graph=True)
+        for j in range(N):
+            assert g[:, j].abs().sum() > 0, (i, j)  # critic i reads every agent's action
+    # separate networks per agent: perturbing actor 0's weights moves only agent 0's output
+    with torch.no_grad():
+        before = learner.actor_out(obs).clone()
+        learner.actor.layers[0].weight[0] += 1.0
+        after = learner.actor_out(obs)
+    assert not torch.allclose(after[:, 0], before[:, 0]) and torch.equal(after[:, 1:], before[:, 1:])
+
+
+# ---------------------------------------------------------------------------- COMA: the counterfactual baseline
+
+
+def test_coma_baseline_is_the_expectation_of_q_over_the_agents_own_actions():
+    q_all = torch.tensor([[[1.0, 4.0, -2.0], [0.0, 3.0, 6.0]]])  # (1 sample, 2 agents, 3 own actions)
+    pi = torch.tensor([[[0.2, 0.5, 0.3], [0.6, 0.3, 0.1]]])
+    actions = torch.tensor([[1, 2]])
+    q_taken, baseline, adv = counterfactual_advantage(q_all, pi, actions)
+    hand = [0.2 * 1 + 0.5 * 4 + 0.3 * -2, 0.6 * 0 + 0.3 * 3 + 0.1 * 6]  # 1.6, 1.5
+    assert baseline[0].tolist() == pytest.approx(hand)
+    assert q_taken[0].tolist() == [4.0, 6.0] and adv[0].tolist() == pytest.approx([4.0 - 1.6, 6.0 - 1.5])
+
+
+def test_coma_critic_row_i_varies_the_own_action_with_the_others_fixed():
+    torch.manual_seed(0)
+    N, d, S, A = 3, 4, 5, 3
+    critic = COMACritic(S, d, N, A, (16,))
+    state, obs = torch.randn(1, S), torch.randn(1, N, d)
+    present = torch.ones(1, N, dtype=torch.bool)
+    u = torch.nn.functional.one_hot(torch.tensor([[0, 1, 2]]), A).float()
+    q = critic(state, obs, u, present)  # (1, N, A): Q_i(s, (u^-i, a)) for every own action a
+    for i in range(N):
+        own = u.clone()
+        own[0, i] = torch.nn.functional.one_hot(torch.tensor((int(u[0, i].argmax()) + 1) % A), A).float()
+        assert torch.equal(critic(state, obs, own, present)[0, i], q[0, i])  # own action is not an input
+        other = u.clone()
+        j = (i + 1) % N
+        other[0, j] = torch.nn.functional.one_hot(torch.tensor((int(u[0, j].argmax()) + 1) % A), A).float()
+        assert not torch.allclose(critic(state, obs, other, present)[0, i], q[0, i])  # the others' are
