@@ -2,7 +2,8 @@
 
 A file is written to a temporary name in the same folder, flushed to disk, then renamed
 over the target with `os.replace`, so a crash or a kill leaves the old file or the new
-one, never half of one, and no temporary file behind.
+one, never half of one, and no temporary file behind (a kill -9 cannot run the clean-up:
+`remove_stale_temporaries` removes what such a kill left).
 """
 
 from __future__ import annotations
@@ -37,3 +38,15 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO]
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def remove_stale_temporaries(folder: str | os.PathLike[str]) -> list[Path]:
+    """Remove the temporaries (`.<name>.<random>.tmp`) that a killed `atomic_write` left in
+    `folder`; the removed paths. Call it only while no writer can be alive there (a run
+    folder does it under its lock, `iso_mj.experiment.run_folder`)."""
+    removed = []
+    for stale in Path(folder).glob(".*.tmp"):
+        if stale.is_file():
+            stale.unlink(missing_ok=True)
+            removed.append(stale)
+    return removed
