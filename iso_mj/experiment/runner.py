@@ -1,24 +1,29 @@
 """One rollout/training loop for every learner over any PettingZoo ParallelEnv.
 
 The runner knows no world: it gets ``env_factory(index) -> ParallelEnv`` (indices 0..K-1
-train, K evaluates) and a learner name.  Per step it
+train, K.. evaluate) and a learner name.  The worlds are stepped by the one rollout layer
+(``iso_mj.rollout.Rollout``: K worlds as batched (K, N, ...) arrays, T worker processes
+when ``threads`` > 1).  Per step it
 
-1. turns the K worlds' dicts into fixed-size arrays (B = K worlds, N = len(possible_agents)
-   slots; an agent out of play keeps its slot with zero observation and mask False),
-2. asks the learner for actions (``act``), steps the K worlds (a thread pool when K > 1:
-   MuJoCo releases the GIL in mj_step), hands the batch of transitions to ``observe`` and
-   calls ``update``,
-3. resets finished worlds with the next seed of that world's generator (per-world seeds
-   come from the run seed through ``numpy.random.SeedSequence.spawn``),
-4. every ``eval_every`` env steps runs ``eval_episodes`` greedy episodes on a separate env
-   with a fixed set of evaluation seeds (also from the run seed, disjoint stream), writes
-   one line of ``metrics.jsonl`` and a checkpoint.
+1. asks the learner for actions for all K worlds at once (``act``), steps them, hands the
+   batch of transitions to ``observe`` and calls ``update``,
+2. lets the rollout reset finished worlds with the next seed of that world's generator
+   (per-world seeds come from the run seed through ``numpy.random.SeedSequence.spawn``),
+3. every ``eval_every`` env steps evaluates on separate worlds with a fixed set of
+   evaluation seeds (also from the run seed, disjoint stream), twice: greedy actions
+   (``tsr``, ``acr``: the headline figures) and sampled ones (``tsr_sampled``,
+   ``acr_sampled``), writes one line of ``metrics.jsonl`` and a checkpoint.
 
 Exact resume.  An env's mid-episode state cannot be saved for an arbitrary ParallelEnv,
 so at every checkpoint the training worlds start new episodes (the interrupted episodes
 are simply not counted; their stored transitions stay valid since non-terminal steps
 bootstrap either way).  The uninterrupted run does the same, so ``--resume`` from the
-last checkpoint reproduces the uninterrupted curve.
+last checkpoint reproduces the uninterrupted curve.  The sampled evaluation draws from a
+forked torch generator seeded from the run seed, so it never moves the training stream.
+
+A world whose physics fails (``iso_mj.sim.PhysicsError``) ends its episode; that step is
+stored as a cut (truncated, reward 0, next observation = the last one) and counted in
+``physics_errors``.
 
 Events go to subscribers (``Callback``): on_start, on_train_step, on_episode, on_eval,
 on_end.  ``RichProgress`` is the progress bar.  An env step counts one step of one world.
@@ -30,7 +35,6 @@ import json
 import math
 import os
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -52,12 +56,14 @@ from iso_mj.experiment.metrics import (
     task_success_rate,
 )
 from iso_mj.learners.base import EnvSpec, Learner, NonFiniteLossError, Transition, learner_config, make_learner
+from iso_mj.rollout import IntentScore, Layout, LearnerPolicy, Rollout, WorldSeeds, run_episodes
 
 __all__ = ["Callback", "RichProgress", "RunConfig", "RunError", "Runner", "env_spec", "train"]
 
 EnvFactory = Callable[[int], Any]  # index -> pettingzoo.ParallelEnv
 
-SUMMARY_KEYS = ("tsr", "acr", "ce", "cs", "intent_accuracy", "env_steps", "env_steps_per_s", "checkpoint")
+SUMMARY_KEYS = ("tsr", "acr", "tsr_sampled", "acr_sampled", "ce", "cs", "intent_accuracy", "env_steps",
+                "env_steps_per_s", "checkpoint")
 
 
 class RunError(RuntimeError):
@@ -70,15 +76,19 @@ class RunConfig(_Strict):
     steps: int = Field(..., ge=1, description="Env steps to train (one step of one world each).")
     seed: int = Field(0, ge=0, description="Run seed: learner init, per-world and evaluation seeds.")
     num_envs: int = Field(default_factory=lambda: os.cpu_count() or 1, ge=1, le=1024, description="Worlds stepped together.")
+    threads: int = Field(1, ge=1, le=256, description=(
+        "Rollout workers: 1 steps the worlds in this process, T > 1 in T worker processes (iso_mj.rollout "
+        "says why processes). Training and evaluation alike; results are the same for any T."))
     eval_every: int = Field(10_000, ge=1, description="Env steps between evaluations (and checkpoints).")
-    eval_episodes: int = Field(10, ge=1, description="Greedy episodes per evaluation, on fixed evaluation seeds.")
+    eval_episodes: int = Field(10, ge=1, description=(
+        "Episodes per evaluation, on fixed evaluation seeds, run twice: greedy and sampled actions."))
     torch_threads: int = Field(1, ge=1, le=256, description=(
         "torch.set_num_threads for the run (process-wide). 1 by default: small nets on a busy CPU are "
         "much faster single-threaded (measured: 7 ms vs 390 ms per tiny update on 2 loaded cores)."))
     max_episode_steps: int | None = Field(None, ge=1, description="Cut episodes after this many steps (None: the env's own limit).")
 
 
-def env_spec(env) -> EnvSpec:
+def env_spec(env, layout: Layout | None = None) -> EnvSpec:
     """The EnvSpec of a ParallelEnv (all agents must share one observation and action space)."""
     agents = list(env.possible_agents)
     if not agents:
@@ -89,28 +99,8 @@ def env_spec(env) -> EnvSpec:
             raise ConfigError(f"agents must share one action and observation space; {a!r} differs from {agents[0]!r}")
     if not isinstance(act, (gymnasium.spaces.Discrete, gymnasium.spaces.Box)):
         raise ConfigError(f"unsupported action space {act}: the runner handles Discrete and Box")
-    obs_dim = int(np.prod(ob.shape))
-    state_dim = _state_dim(env, len(agents), obs_dim)
-    intents = tuple(getattr(env, "intents", ()) or ())
-    return EnvSpec(len(agents), obs_dim, state_dim, act, len(intents), intents)
-
-
-def _has_state(env) -> bool:
-    try:
-        env.reset(seed=0)
-        env.state()
-        return True
-    except NotImplementedError:
-        return False
-
-
-def _state_dim(env, n: int, obs_dim: int) -> int:
-    space = getattr(env, "state_space", None)
-    if space is not None and getattr(space, "shape", None):
-        return int(np.prod(space.shape))
-    if _has_state(env):
-        return int(np.asarray(env.state()).size)
-    return n * obs_dim  # fallback: the concatenated observations
+    layout = layout or Layout.of(env)
+    return EnvSpec(len(agents), layout.obs_dim, layout.state_dim, act, len(layout.intents), layout.intents)
 
 
 class Callback:
@@ -121,83 +111,6 @@ class Callback:
     def on_episode(self, record: dict) -> None: ...
     def on_eval(self, record: dict) -> None: ...
     def on_end(self, summary: dict) -> None: ...
-
-
-class _Slots:
-    """One world seen as fixed-size arrays."""
-
-    def __init__(self, env, spec: EnvSpec, use_state: bool):
-        self.env, self.spec, self.use_state = env, spec, use_state
-        self.agents = list(env.possible_agents)
-        self.index = {a: i for i, a in enumerate(self.agents)}
-        N, d = spec.n_agents, spec.obs_dim
-        self.obs = np.zeros((N, d), np.float32)
-        self.mask = np.zeros(N, bool)
-        self.labels = np.full(N, -1, np.int64)
-        self.state = np.zeros(spec.state_dim, np.float32)
-        self.ep_return = 0.0
-        self.ep_len = 0
-
-    def _fill(self, obs: dict, infos: dict) -> tuple[np.ndarray, np.ndarray]:
-        N, d = self.spec.n_agents, self.spec.obs_dim
-        x = np.zeros((N, d), np.float32)
-        labels = np.full(N, -1, np.int64)
-        for a, o in obs.items():
-            i = self.index[a]
-            x[i] = np.asarray(o, np.float32).reshape(-1)
-            lab = (infos.get(a) or {}).get("intent", -1)
-            labels[i] = -1 if lab is None else int(lab)
-        return x, labels
-
-    def _state(self, x: np.ndarray) -> np.ndarray:
-        if self.use_state:
-            return np.asarray(self.env.state(), np.float32).reshape(-1)
-        return x.reshape(-1).copy()
-
-    def reset(self, seed: int) -> None:
-        obs, infos = self.env.reset(seed=int(seed))
-        self.obs, self.labels = self._fill(obs, infos or {})
-        self.mask = np.zeros(self.spec.n_agents, bool)
-        for a in self.env.agents:
-            self.mask[self.index[a]] = True
-        self.state = self._state(self.obs)
-        self.ep_return, self.ep_len = 0.0, 0
-
-    def step(self, actions: np.ndarray, max_len: int | None) -> dict:
-        live = [a for a in self.env.agents]
-        act = {a: actions[self.index[a]] for a in live}
-        obs, rew, term, trunc, infos = self.env.step(act)
-        N = self.spec.n_agents
-        next_obs, next_labels = self._fill(obs, infos or {})
-        rewards = np.zeros(N, np.float32)
-        terminated = np.zeros(N, bool)
-        for a in live:
-            i = self.index[a]
-            rewards[i] = float(rew.get(a, 0.0))
-            terminated[i] = bool(term.get(a, False))
-        self.ep_return += float(rewards.sum())
-        self.ep_len += 1
-        truncated = any(bool(trunc.get(a, False)) for a in live)
-        done = not self.env.agents or (max_len is not None and self.ep_len >= max_len)
-        truncated = truncated or (done and not terminated[self.mask].all())
-        next_state = self._state(next_obs)
-        out = {"next_obs": next_obs, "rewards": rewards, "terminated": terminated, "truncated": truncated,
-               "next_state": next_state, "done": done}
-        # the world's current arrays for the next act
-        new_mask = np.zeros(N, bool)
-        for a in self.env.agents:
-            new_mask[self.index[a]] = True
-        self.mask = new_mask
-        self.obs = next_obs * new_mask[:, None]
-        self.labels = np.where(new_mask, next_labels, -1)
-        self.state = next_state
-        return out
-
-    def episode_record(self) -> dict:
-        stats = getattr(self.env, "episode_stats", None) or {}
-        success = stats.get("success")
-        return {"return": self.ep_return, "length": self.ep_len,
-                "success": None if success is None else float(success)}
 
 
 class Runner:
@@ -221,20 +134,24 @@ class Runner:
         self.callbacks = list(callbacks)
         self.meta = dict(meta or {})  # e.g. {"world": "navigation", "n_agents": 4} for CE
         torch.set_num_threads(self.run_cfg.torch_threads)
-        K = self.run_cfg.num_envs
-        self.envs = [env_factory(i) for i in range(K)]
-        self.eval_env = env_factory(K)
-        self.spec = env_spec(self.envs[0])
-        self.use_state = _has_state(self.envs[0]) if not getattr(self.envs[0], "state_space", None) else True
-        self.learner: Learner = make_learner(learner, self.spec, self.learner_cfg, seed=self.run_cfg.seed)
-        self.worlds = [_Slots(e, self.spec, self.use_state) for e in self.envs]
-        self.eval_world = _Slots(self.eval_env, self.spec, self.use_state)
-        ss = np.random.SeedSequence(self.run_cfg.seed)
+        rc = self.run_cfg
+        K, T = rc.num_envs, rc.threads
+        ss = np.random.SeedSequence(rc.seed)
         world_ss, eval_ss = ss.spawn(2)
         self.seed_rngs = [np.random.default_rng(s) for s in world_ss.spawn(K)]
-        self.eval_seeds = np.random.default_rng(eval_ss).integers(0, 2**31 - 1, size=self.run_cfg.eval_episodes)
-        self.pool = ThreadPoolExecutor(max_workers=K) if K > 1 else None
-        self.counters = {"env_steps": 0, "episodes": 0, "updates": 0, "evals": 0, "train_seconds": 0.0,
+        self.eval_seeds = np.random.default_rng(eval_ss).integers(0, 2**31 - 1, size=rc.eval_episodes)
+        probe = env_factory(0)
+        layout = Layout.of(probe)
+        self.spec = env_spec(probe, layout)
+        self.learner: Learner = make_learner(learner, self.spec, self.learner_cfg, seed=rc.seed)
+        # The worlds: built before the learner's buffers grow, so that forked workers stay small.
+        worlds = env_factory if T > 1 else [probe] + [env_factory(i) for i in range(1, K)]
+        self.rollout = Rollout(worlds, K, T, layout=layout, seeder=WorldSeeds(self.seed_rngs),
+                               max_episode_steps=rc.max_episode_steps)
+        E = min(K, rc.eval_episodes)
+        self.eval_rollout = Rollout(env_factory, E, min(T, E), first_index=K, layout=layout,
+                                    max_episode_steps=rc.max_episode_steps)
+        self.counters = {"env_steps": 0, "episodes": 0, "updates": 0, "evals": 0, "train_seconds": 0.0, "physics_errors": 0,
                          "curve_episodes": [], "curve_tsr": [], "last_eval": None, "last_eval_step": None,
                          "checkpoint_step": None}
         self.last_metrics: dict[str, float] = {}
@@ -296,49 +213,33 @@ class Runner:
     # ------------------------------------------------------------------ stepping
 
     def _reset_all(self) -> None:
-        for w, rng in zip(self.worlds, self.seed_rngs):
-            w.reset(int(rng.integers(0, 2**31 - 1)))
-        self.carry = self.learner.initial_carry(len(self.worlds))
-        self.starts = np.ones(len(self.worlds), bool)
-
-    def _step_worlds(self, actions: np.ndarray) -> list[dict]:
-        max_len = self.run_cfg.max_episode_steps
-        if self.pool is None:
-            return [w.step(actions[k], max_len) for k, w in enumerate(self.worlds)]
-        return list(self.pool.map(lambda k: self.worlds[k].step(actions[k], max_len), range(len(self.worlds))))
+        self.rollout.start()  # every world: the next seed of its generator
+        self.carry = self.learner.initial_carry(self.rollout.K)
+        self.starts = np.ones(self.rollout.K, bool)
 
     def _train_step(self) -> None:
-        W = self.worlds
+        r = self.rollout
         carry = self.learner.reset_carry(self.carry, self.starts)
-        obs = np.stack([w.obs for w in W])
-        masks = np.stack([w.mask for w in W])
-        state = np.stack([w.state for w in W])
-        labels = np.stack([w.labels for w in W])
-        out = self.learner.act(obs, masks, explore=True, carry=carry)
-        results = self._step_worlds(out.actions)
-        terminated = np.stack([r["terminated"] for r in results])
+        out = self.learner.act(r.obs, r.masks, explore=True, carry=carry)
+        b = r.step(out.actions)  # finished worlds are reset from their seed generators
         batch = Transition(
-            obs=obs, state=state, masks=masks, actions=out.actions,
-            rewards=np.stack([r["rewards"] for r in results]),
-            next_obs=np.stack([r["next_obs"] for r in results]),
-            next_state=np.stack([r["next_state"] for r in results]),
-            next_masks=masks & ~terminated, terminated=terminated,
-            truncated=np.array([r["truncated"] for r in results]),
-            labels=labels, carry=carry,
+            obs=b.obs, state=b.state, masks=b.masks, actions=out.actions, rewards=b.rewards,
+            next_obs=b.next_obs, next_state=b.next_state, next_masks=b.next_masks, terminated=b.terminated,
+            truncated=b.truncated, labels=b.labels, carry=carry,
         )
         self.learner.observe(batch)
-        self.counters["env_steps"] += len(W)
+        self.counters["env_steps"] += r.K
         self.carry = out.carry
-        self.starts = np.zeros(len(W), bool)
-        for k, r in enumerate(results):
-            if r["done"]:
-                rec = W[k].episode_record()
-                self.counters["episodes"] += 1
-                rec.update(episode=self.counters["episodes"], env_steps=self.counters["env_steps"], world=k)
-                self.recent_returns = (self.recent_returns + [rec["return"]])[-20:]
-                self._emit("on_episode", rec)
-                W[k].reset(int(self.seed_rngs[k].integers(0, 2**31 - 1)))
-                self.starts[k] = True
+        self.starts = b.done.copy()
+        for k in sorted(b.records):
+            rec = b.records[k]
+            self.counters["episodes"] += 1
+            if "physics_error" in rec:
+                self.counters["physics_errors"] = self.counters.get("physics_errors", 0) + 1
+            out_rec = {"return": rec["return"], "length": rec["length"], "success": rec["success"],
+                       "episode": self.counters["episodes"], "env_steps": self.counters["env_steps"], "world": k}
+            self.recent_returns = (self.recent_returns + [rec["return"]])[-20:]
+            self._emit("on_episode", out_rec)
         try:
             metrics = self.learner.update()
         except NonFiniteLossError as error:
@@ -351,25 +252,24 @@ class Runner:
 
     # ------------------------------------------------------------------ evaluation
 
+    def _evaluate(self, explore: bool) -> dict:
+        policy = LearnerPolicy(self.learner, explore=explore)
+        score = IntentScore(policy)
+        records, _ = run_episodes(None, policy, len(self.eval_seeds), 0, seeds=self.eval_seeds,
+                                  rollout=self.eval_rollout, subscribers=[score])
+        return {"tsr": task_success_rate([r["success"] for r in records]),
+                "acr": average_cumulative_reward([r["return"] for r in records]),
+                "intent_accuracy": score.accuracy.value,
+                "mean_length": float(np.mean([r["length"] for r in records]))}
+
     def evaluate(self) -> dict:
-        w = self.eval_world
-        acc = IntentAccuracy()
-        returns, successes, lengths = [], [], []
-        for seed in self.eval_seeds:
-            w.reset(int(seed))
-            carry = self.learner.initial_carry(1)
-            done = False
-            while not done:
-                out = self.learner.act(w.obs[None], w.mask[None], explore=False, carry=carry)
-                acc.update(out.intent_probs, w.labels[None], w.mask[None])
-                carry = out.carry
-                done = w.step(out.actions[0], self.run_cfg.max_episode_steps)["done"]
-            rec = w.episode_record()
-            returns.append(rec["return"])
-            successes.append(rec["success"])
-            lengths.append(rec["length"])
-        return {"tsr": task_success_rate(successes), "acr": average_cumulative_reward(returns),
-                "intent_accuracy": acc.value, "mean_length": float(np.mean(lengths))}
+        """Greedy actions (tsr, acr, intent_accuracy, mean_length: the headline figures) and
+        sampled ones (the same keys with ``_sampled``), on the same evaluation seeds."""
+        greedy = self._evaluate(explore=False)
+        with torch.random.fork_rng(devices=[]):  # sampling never moves the training stream
+            torch.manual_seed(self.run_cfg.seed * 1_000_003 + self.counters["evals"])
+            sampled = self._evaluate(explore=True)
+        return {**greedy, **{f"{k}_sampled": v for k, v in sampled.items()}}
 
     def _do_eval(self) -> None:
         ev = self.evaluate()
@@ -425,13 +325,17 @@ class Runner:
             if self.counters["last_eval_step"] != self.counters["env_steps"]:
                 self._do_eval()  # the final evaluation and checkpoint
         finally:
-            if self.pool is not None:
-                self.pool.shutdown(wait=True)
+            self.close()
         summary = self.summary()
         if self.out is not None:
             (self.out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
         self._emit("on_end", summary)
         return summary
+
+    def close(self) -> None:
+        """Stop the rollout workers (run() does it when it ends)."""
+        self.rollout.close()
+        self.eval_rollout.close()
 
     def summary(self) -> dict:
         c = self.counters
@@ -442,6 +346,8 @@ class Runner:
         out = {
             "tsr": ev.get("tsr"),
             "acr": ev.get("acr"),
+            "tsr_sampled": ev.get("tsr_sampled"),
+            "acr_sampled": ev.get("acr_sampled"),
             "ce": ce,
             "cs": convergence_speed(c["curve_episodes"], c["curve_tsr"]),
             "intent_accuracy": ev.get("intent_accuracy"),
@@ -450,6 +356,7 @@ class Runner:
             "checkpoint": str(self.checkpoint_path) if self.checkpoint_path is not None else None,
             "episodes": c["episodes"],
             "updates": c["updates"],
+            "physics_errors": c.get("physics_errors", 0),
             "learner": self.learner_name,
         }
         if ce is None:

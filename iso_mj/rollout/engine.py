@@ -53,6 +53,7 @@ class StepBatch(NamedTuple):
     next_state: np.ndarray  # (K, S)
     next_masks: np.ndarray  # (K, N) masks & ~terminated
     active: np.ndarray  # (K,) bool: worlds stepped
+    failed: np.ndarray  # (K,) bool: the physics failed (the episode was cut; next rows = rows at t)
     records: dict  # world -> episode record of the episodes that ended
     raw: list | None  # per world (reward dict, infos dict) when keep_infos, else None
 
@@ -124,6 +125,7 @@ class _Chunk:
         next_state = np.zeros_like(self.state)
         truncated = np.zeros(k, bool)
         done = np.zeros(k, bool)
+        failed = np.zeros(k, bool)
         records, raw = {}, {}
         for j, slot in enumerate(self.slots):
             if not active[j]:
@@ -133,13 +135,15 @@ class _Chunk:
             truncated[j], done[j] = tr, dn
             if rec is not None:
                 records[j] = rec
+                if "physics_error" in rec:  # no step happened: the next rows are the last ones
+                    next_obs[j], next_state[j], failed[j] = self.obs[j], self.state[j], True
             if rw is not None:
                 raw[j] = rw
         # the next instant: zeros for agents out of play
         self.obs = next_obs * self.masks[..., None]
         self.state = next_state.copy()
         return (out_actions, rewards.astype(np.float32), terminated, truncated, done, next_obs, next_state,
-                self.obs, self.masks, self.labels, records, raw)
+                self.obs, self.masks, self.labels, failed, records, raw)
 
 
 # --------------------------------------------------------------------------- worker processes
@@ -390,23 +394,24 @@ class Rollout:
         outs = self._map("step", [(a, active[lo:hi]) for a, (lo, hi) in zip(acts, self.bounds)])
         if len(outs) == 1:
             (out_actions, rewards, terminated, truncated, done, next_obs, next_state, obs_n, masks_n, labels_n,
-             records, raw) = outs[0]
+             failed, records, raw) = outs[0]
             records = dict(records)
             raw_all = raw
         else:
-            cat = [np.concatenate([o[i] for o in outs]) for i in range(10)]
-            out_actions, rewards, terminated, truncated, done, next_obs, next_state, obs_n, masks_n, labels_n = cat
+            cat = [np.concatenate([o[i] for o in outs]) for i in range(11)]
+            (out_actions, rewards, terminated, truncated, done, next_obs, next_state, obs_n, masks_n, labels_n,
+             failed) = cat
             records, raw_all = {}, {}
             for (a, _), o in zip(self.bounds, outs):
-                records.update({a + j: r for j, r in o[10].items()})
-                raw_all.update({a + j: r for j, r in o[11].items()})
+                records.update({a + j: r for j, r in o[11].items()})
+                raw_all.update({a + j: r for j, r in o[12].items()})
         # copies: a chunk in this process keeps (and overwrites) its own arrays
         self.obs, self.masks, self.labels, self.state = obs_n.copy(), masks_n.copy(), labels_n.copy(), next_state.copy()
         n_active = int(active.sum())
         self.stats.steps += n_active
         self.starts = np.zeros(self.K, bool)
         batch = StepBatch(obs, state, masks, labels, out_actions, rewards, terminated, truncated, done, next_obs,
-                          next_state, masks & ~terminated, active, records,
+                          next_state, masks & ~terminated, active, failed, records,
                           [raw_all.get(k) for k in range(self.K)] if self.keep_infos else None)
         self.stats.seconds += time.perf_counter() - t0
         for s in self.subscribers:

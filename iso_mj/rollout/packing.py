@@ -180,7 +180,20 @@ class WorldSlot:
         else:
             rows = self._rows(live)
             act = dict(zip(live, action_row if isinstance(rows, slice) else action_row[rows]))
-        ob, rew, term, trunc, infos = env.step(act)
+        try:
+            ob, rew, term, trunc, infos = env.step(act)
+        except Exception as error:
+            if getattr(env, "physics_error", None) is not error:
+                raise
+            # The physics failed (the env ended the episode, see envs/base.py): a cut with
+            # nothing to learn from; the caller keeps the pre-step rows as the next ones.
+            rewards[:] = 0.0
+            terminated[:] = False
+            mask[:] = False
+            labels[:] = -1
+            self.ep_len += 1
+            record = {**self.episode_record(), "physics_error": str(error)}
+            return True, True, record, ({}, {}) if self.keep_infos else None
         infos = infos or {}
         self._pack_obs(ob, next_obs)
         rewards[:] = 0.0
