@@ -10,6 +10,8 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from iso_mj.experiment.ablate import ABLATIONS  # one source for --ablate and `ablate`
+
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="iso-mj: MuJoCo multi-robot benchmark.")
 console = Console()
 
@@ -252,7 +254,6 @@ def gain_eval(
 
 # ---------------------------------------------------------------------------- train (runner + learners)
 
-ABLATIONS = {"gain": {"gain": False}, "attention": {"gain_attention": "mlp"}, "iso": {"iso": False}, "agea": {"agea": False}}
 
 
 def split_train_overrides(pairs: list[str] | None) -> tuple[dict, dict, dict]:
@@ -336,6 +337,42 @@ def train_command(
     if replays is not None and replays.written:
         console.print(f"evaluation replays: {', '.join(map(str, replays.written))}")
         console.print(f"open one with: iso-mj replay {replays.written[-1]}")
+
+
+@app.command("ablate")
+def ablate_command(
+    scenario: str = typer.Option("navigation", "--scenario", help="World name."),
+    agents: int = typer.Option(4, "--agents", "-n", help="Number of robots."),
+    seeds: int = typer.Option(3, "--seeds", min=1, help="Seeds per variant (0 .. seeds-1)."),
+    steps: int = typer.Option(200_000, "--steps", min=1, help="Env steps per run."),
+    out: str = typer.Option("runs/ablate", "--out", "-o", help="Folder: one run per variant and seed, ablation.{md,json,png}."),
+    jobs: int = typer.Option(1, "--jobs", min=1, help="Runs at once, one process each."),
+    overrides: list[str] = typer.Option(None, "--set", help="key=value (learner), env.key=value, run.key=value."),
+) -> None:
+    """The paper's Table 9: complete, w/o GAIN, w/o attention, w/o ISO, w/o AGEA, K = 1; mean ± 95% interval."""
+    from tqdm import tqdm
+
+    from iso_mj.config import ConfigError
+    from iso_mj.experiment.ablate import VARIANTS, run_ablation
+    from iso_mj.experiment.runner import RunError
+
+    try:
+        env_over, run_over, learner_over = split_train_overrides(overrides)
+        bar = tqdm(total=len(VARIANTS) * seeds, desc=f"ablate {scenario} n={agents}", unit="run")
+
+        def on_run(variant: str, seed: int, summary: dict) -> None:
+            bar.set_postfix_str(f"{variant} seed {seed}: TSR {summary.get('tsr')}")
+            bar.update()
+
+        report = run_ablation(scenario, agents, seeds, steps, out, env_overrides=env_over, run_overrides=run_over,
+                              learner_overrides=learner_over, jobs=jobs, on_run=on_run)
+        bar.close()
+    except (ConfigError, ValueError, OSError) as error:
+        _fail(error)
+    except RunError as error:
+        _fail(RuntimeError(f"run stopped: {error}"), code=1)
+    typer.echo(report["markdown"])
+    typer.echo(f"written: {out}/ablation.md, {out}/ablation.json, {out}/ablation.png")
 
 
 # --------------------------------------------------------------------------- replays (Rerun)
