@@ -1,142 +1,322 @@
-"""Learning benchmark (not a test): does ISO-MAGCG learn navigation with n = 4?
+"""Learning benchmark (not a test): do MAPPO and IPPO (or ISO-MAGCG) learn a world?
 
-Criterion (issue 6): on each of 3 seeds, the final evaluation TSR of ISO-MAGCG is at
-least the random policy's TSR + 0.5, within the stated env-step budget (one seed's run
-under 30 minutes on the 2-core dev machine).
+Criterion (issue 11): MAPPO on navigation n = 4 (``reward_progress`` 2.0) reaches TSR >= 0.9
+within 400k env steps on each of 3 seeds.  The headline TSR is the runner's greedy
+evaluation (argmax / mean actions, ``eval_episodes`` fixed evaluation seeds); the
+training TSR (sampled actions, the last ``--window`` training episodes) is reported
+beside it.  For each learner it reports the env steps at which the criterion was first
+met, the final TSR, and their mean with a 95% interval over seeds (scipy bootstrap,
+percentile, where there are >= 2 seeds).
 
-    .venv/bin/python tools/bench_learning.py                       # the stated budget
-    .venv/bin/python tools/bench_learning.py --steps 4000 --eval-every 2000   # a quick look
+    .venv/bin/python tools/bench_learning.py                                # MAPPO and IPPO, 3 seeds, 400k
+    .venv/bin/python tools/bench_learning.py --algos mappo --seeds 0 --steps 200000
+    .venv/bin/python tools/bench_learning.py --algos iso_magcg --steps 40000   # ISO-MAGCG (BENCH_LEARNER below)
+    .venv/bin/python tools/bench_learning.py --world defense --n 8 --algos mappo --seeds 0
+    .venv/bin/python tools/bench_learning.py --aggregate-only                # re-read the runs, redraw
 
-Writes <out>/seed_<s>/ (the runner's run folders), <out>/curves.png (evaluation TSR and
-return against env steps, the random policy as a line) and <out>/bench.json, and prints
-a table with PASS/FAIL per seed.  Learner settings are Table 5 defaults except those in
-BENCH_LEARNER (stated below and in bench.json); --set key=value overrides them, and
---set env.key=value sets a navigation config field (BENCH_ENV: the benchmark's env settings).
+Every (learner, seed) runs in its own process (``--jobs`` at a time; 1 by default on a
+shared 2-core machine).  Writes under ``--out`` (results/bench_learning):
+``<world>_n<n>/<algo>/seed_<s>/`` (the runner's run folder plus ``train_episodes.json``),
+``<world>_n<n>/bench.json`` (settings, versions: mujoco, torch, git commit; per-seed and
+aggregate figures) and ``<world>_n<n>/curves.png`` (evaluation and training TSR and
+return against env steps, every learner and seed, the random policy as a line).
+IPPO's mean evaluation result is written where ``experiment.metrics.independent_result_path``
+looks (results/independent/<world>_n<n>.json, its "acr" = R_indep of the CE metric).
+``--set key=value`` overrides a learner setting (YAML value) of every learner run,
+``--set env.key=value`` an env setting on top of BENCH_ENV.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import platform
+import subprocess
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from iso_mj.envs import make_env  # noqa: E402
-from iso_mj.experiment.runner import Callback, train  # noqa: E402
-
-# The stated budget: 40k env steps (2 worlds).  Full-size Table 5 nets cost ~110-200 ms per
-# update on the loaded 2-core dev machine (24k steps in ~9 min gave TSR 0.00 on the sparse
-# reward), so the benchmark uses smaller nets (~30 ms per update) at one update of batch 128
-# per 4 env steps (~10k updates; ~6 min per seed), and the potential-based progress shaping
-# of navigation (reward_progress, off by default; Ng et al. 1999).  Measured (seed 0): with
-# these settings eval ACR peaks at 20-40k steps and falls after (a 90k run ended at TSR 0.00);
-# gamma 0.95 and one update per 2 steps were no better at 30k.
-BUDGET_STEPS = 40_000
-BENCH_LEARNER = {
-    "update_every": 4.0,              # Table 5 gives none (ours: 1)
-    "learning_starts": 2000,          # ours: 1000
-    "batch_size": 128,                # Table 5: 256
-    "actor_hidden": [128, 64],        # Table 5: [256, 128, 64]
-    "critic_hidden": [128, 64],       # Table 5: [256, 128, 64]
-    "gain_hidden": 64,                # Table 5: 128
-    "gain_layers": 1,                 # Table 5: 3
-    "entropy_coef": 0.05,             # ours: 0.01 (at 0.01 the actor collapsed to standing still)
+# Per-learner settings on top of the learner's own defaults (stated in bench.json).
+BENCH_LEARNER: dict[str, dict] = {
+    "mappo": {},  # Table 6 / MAPPO-code defaults (iso_mj/learners/mappo.py)
+    "ippo": {},
+    # ISO-MAGCG: full-size Table 5 nets cost ~110-200 ms per update on the 2-core machine, so
+    # smaller nets at one update of batch 128 per 4 env steps (issue 6's benchmark settings).
+    "iso_magcg": {"update_every": 4.0, "learning_starts": 2000, "batch_size": 128, "actor_hidden": [128, 64],
+                  "critic_hidden": [128, 64], "gain_hidden": 64, "gain_layers": 1, "entropy_coef": 0.05},
 }
-BENCH_ENV: dict = {"reward_progress": 2.0}  # per metre of progress towards the target
-N_AGENTS = 4
+# Per-world env settings: navigation uses the potential-based progress shaping (Ng et al. 1999).
+BENCH_ENV: dict[str, dict] = {"navigation": {"reward_progress": 2.0}}
+THRESHOLD = 0.9
 
 
-class Printer(Callback):
-    def __init__(self, label: str):
-        self.label, self.t0 = label, time.time()
+def versions() -> dict:
+    import mujoco
+    import torch
 
-    def on_eval(self, r: dict) -> None:
-        print(f"  [{self.label}] step {r['env_steps']:>7} ep {r['episodes']:>5} tsr {r['tsr']:.2f} "
-              f"acr {r['acr']:8.1f} intent {r['intent_accuracy'] or float('nan'):.2f} "
-              f"q {r.get('critic/q_mean', float('nan')):7.2f} ({time.time() - self.t0:5.0f} s)", flush=True)
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--", "iso_mj", "tools"], cwd=ROOT,
+                                    capture_output=True, text=True).stdout.strip())
+    except OSError:
+        commit, dirty = None, None
+    return {"mujoco": mujoco.__version__, "torch": torch.__version__, "numpy": np.__version__,
+            "python": platform.python_version(), "git_commit": commit, "git_dirty": dirty,
+            "machine": f"{platform.machine()}, {os.cpu_count()} cpus"}
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=BUDGET_STEPS)
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--eval-every", type=int, default=5_000)
-    ap.add_argument("--eval-episodes", type=int, default=20)
-    ap.add_argument("--num-envs", type=int, default=2)
-    ap.add_argument("--out", default="runs/bench_learning")
-    ap.add_argument("--set", action="append", default=[], help="learner key=value (YAML value)")
-    args = ap.parse_args()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    learner, env_cfg = dict(BENCH_LEARNER), dict(BENCH_ENV)
-    for pair in args.set:
+def parse_sets(pairs: list[str]) -> tuple[dict, dict]:
+    learner, env = {}, {}
+    for pair in pairs:
         k, _, v = pair.partition("=")
-        if k.startswith("env."):
-            env_cfg[k[4:]] = yaml.safe_load(v)
-        else:
-            learner[k] = yaml.safe_load(v)
-    print(f"env: navigation n={N_AGENTS} {env_cfg or '(defaults)'}; learner (Table 5 except): {learner}")
+        (env if k.startswith("env.") else learner)[k.removeprefix("env.")] = yaml.safe_load(v)
+    return learner, env
 
-    def factory(i: int):
-        return make_env("navigation", n_agents=N_AGENTS, **env_cfg)
 
+def settings(args) -> dict:
+    over_l, over_e = parse_sets(args.set)
+    env_cfg = {**BENCH_ENV.get(args.world, {}), **over_e}
     run = {"steps": args.steps, "num_envs": args.num_envs, "eval_every": args.eval_every,
            "eval_episodes": args.eval_episodes}
-    # The random policy on the same evaluation protocol (seed 0's evaluation episodes).
-    rnd = train(factory, "random", {**run, "steps": 1, "eval_every": 1, "seed": 0}, out=out / "random")
-    random_tsr = rnd["tsr"] or 0.0
-    print(f"random policy: TSR {random_tsr:.2f}, ACR {rnd['acr']:.1f} on {args.eval_episodes} episodes")
+    learners = {a: {**BENCH_LEARNER.get(a, {}), **over_l} for a in args.algos}
+    return {"world": args.world, "n_agents": args.n, "env": env_cfg, "run": run, "learners": learners}
 
-    results = {}
-    for seed in args.seeds:
-        t0 = time.time()
-        s = train(factory, "iso_magcg", {**run, "seed": seed}, learner, out=out / f"seed_{seed}",
-                  callbacks=[Printer(f"seed {seed}")], meta={"world": "navigation", "n_agents": N_AGENTS})
-        s["wall_s"] = time.time() - t0
-        lines = (out / f"seed_{seed}" / "metrics.jsonl").read_text().splitlines()
-        s["curve"] = [{k: json.loads(x).get(k) for k in ("env_steps", "tsr", "acr", "intent_accuracy")} for x in lines]
-        s["pass"] = (s["tsr"] or 0.0) >= random_tsr + 0.5
-        results[seed] = s
 
+# ---------------------------------------------------------------------------
+# One run (a child process)
+# ---------------------------------------------------------------------------
+
+
+def run_one(args, algo: str, seed: int, folder: Path) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    from iso_mj.envs import make_env
+    from iso_mj.experiment.runner import Callback, train
+
+    st = settings(args)
+
+    class Recorder(Callback):
+        def __init__(self):
+            self.t0, self.episodes = time.time(), []
+
+        def on_episode(self, r: dict) -> None:
+            self.episodes.append([r["env_steps"], r["return"], r["success"]])
+
+        def on_eval(self, r: dict) -> None:
+            recent = [e[2] for e in self.episodes[-args.window:] if e[2] is not None]
+            train_tsr = float(np.mean(recent)) if recent else float("nan")
+            print(f"  [{algo} seed {seed}] step {r['env_steps']:>7} ep {r['episodes']:>5} eval tsr {r['tsr']:.2f} "
+                  f"acr {r['acr']:8.1f} | train tsr {train_tsr:.2f} | ent {r.get('actor/entropy', float('nan')):.3f} "
+                  f"ev {r.get('critic/explained_variance', float('nan')):.2f} ({time.time() - self.t0:5.0f} s)",
+                  flush=True)
+
+    def factory(i: int):
+        return make_env(args.world, n_agents=args.n, **st["env"])
+
+    rec = Recorder()
+    t0 = time.time()
+    summary = train(factory, algo, {**st["run"], "seed": seed}, st["learners"][algo], out=folder,
+                    callbacks=[rec], meta={"world": args.world, "n_agents": args.n})
+    (folder / "train_episodes.json").write_text(json.dumps({"wall_s": time.time() - t0, "episodes": rec.episodes,
+                                                            "columns": ["env_steps", "return", "success"]}))
+
+
+# ---------------------------------------------------------------------------
+# Aggregation
+# ---------------------------------------------------------------------------
+
+
+def interval(values: list[float]) -> list[float] | None:
+    """95% bootstrap (percentile) interval of the mean; None under 2 values or no scipy."""
+    vals = [v for v in values if v is not None and np.isfinite(v)]
+    if len(vals) < 2:
+        return None
+    if len(set(vals)) == 1:
+        return [vals[0], vals[0]]
+    try:
+        from scipy.stats import bootstrap
+    except ImportError:
+        return None
+    res = bootstrap((np.asarray(vals),), np.mean, confidence_level=0.95, method="percentile",
+                    random_state=np.random.default_rng(0), n_resamples=10_000)
+    return [float(res.confidence_interval.low), float(res.confidence_interval.high)]
+
+
+def read_run(folder: Path, window: int) -> dict | None:
+    if not (folder / "summary.json").is_file():
+        return None
+    summary = json.loads((folder / "summary.json").read_text())
+    evals = [json.loads(x) for x in (folder / "metrics.jsonl").read_text().splitlines()]
+    eps = json.loads((folder / "train_episodes.json").read_text()) if (folder / "train_episodes.json").is_file() else {}
+    episodes = eps.get("episodes", [])
+    train_curve = []
+    for e in evals:  # training TSR over the last `window` episodes before each evaluation
+        recent = [s for step, _, s in episodes if step <= e["env_steps"] and s is not None][-window:]
+        train_curve.append(float(np.mean(recent)) if recent else None)
+    hit = next((e["env_steps"] for e in evals if (e["tsr"] or 0) >= THRESHOLD), None)
+    hit_train = next((e["env_steps"] for e, t in zip(evals, train_curve) if (t or 0) >= THRESHOLD), None)
+    return {
+        "final_tsr": summary["tsr"], "final_acr": summary["acr"], "best_tsr": max((e["tsr"] or 0) for e in evals),
+        "final_train_tsr": train_curve[-1] if train_curve else None,
+        "steps_to_threshold": hit, "steps_to_threshold_train": hit_train,
+        "env_steps": summary["env_steps"], "env_steps_per_s": summary["env_steps_per_s"], "updates": summary["updates"],
+        "wall_s": eps.get("wall_s"),
+        "curve": [{"env_steps": e["env_steps"], "tsr": e["tsr"], "acr": e["acr"], "train_tsr": t,
+                   "entropy": e.get("actor/entropy"), "explained_variance": e.get("critic/explained_variance")}
+                  for e, t in zip(evals, train_curve)],
+    }
+
+
+def aggregate(runs: dict[int, dict], steps: int) -> dict:
+    finals = [r["final_tsr"] for r in runs.values()]
+    hits = [r["steps_to_threshold"] for r in runs.values()]
+    return {
+        "seeds": sorted(runs),
+        "passed": [s for s, r in runs.items() if r["steps_to_threshold"] is not None and r["steps_to_threshold"] <= steps],
+        "final_tsr_mean": float(np.mean(finals)), "final_tsr_ci95": interval(finals),
+        "final_train_tsr_mean": float(np.mean([r["final_train_tsr"] or 0 for r in runs.values()])),
+        "final_acr_mean": float(np.mean([r["final_acr"] for r in runs.values()])),
+        "final_acr_ci95": interval([r["final_acr"] for r in runs.values()]),
+        "steps_to_threshold_mean": float(np.mean(hits)) if all(h is not None for h in hits) else None,
+        "steps_to_threshold_ci95": interval(hits) if all(h is not None for h in hits) else None,
+        "env_steps_per_s_mean": float(np.mean([r["env_steps_per_s"] for r in runs.values()])),
+    }
+
+
+def plot(path: Path, title: str, results: dict, random: dict | None) -> None:
     try:
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
-
-        fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-        for seed, s in results.items():
-            xs = [c["env_steps"] for c in s["curve"]]
-            for ax, key in zip(axes, ("tsr", "acr", "intent_accuracy")):
-                ax.plot(xs, [c[key] if c[key] is not None else float("nan") for c in s["curve"]], label=f"seed {seed}")
-        axes[0].axhline(random_tsr, color="k", ls="--", label="random")
-        axes[0].axhline(random_tsr + 0.5, color="r", ls=":", label="random + 0.5")
-        axes[1].axhline(rnd["acr"], color="k", ls="--", label="random")
-        for ax, title in zip(axes, ("evaluation TSR", "evaluation return (ACR)", "intention accuracy")):
-            ax.set_title(title)
-            ax.set_xlabel("env steps")
-            ax.legend()
-        fig.suptitle(f"ISO-MAGCG, navigation n={N_AGENTS}, {args.steps} env steps")
-        fig.tight_layout()
-        fig.savefig(out / "curves.png", dpi=100)
     except ImportError:
         print("matplotlib missing: no curves.png")
+        return
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.2))
+    colors = {"mappo": "tab:blue", "ippo": "tab:orange", "iso_magcg": "tab:green"}
+    for algo, runs in results.items():
+        for i, (seed, r) in enumerate(sorted(runs.items())):
+            xs = [c["env_steps"] for c in r["curve"]]
+            kw = dict(color=colors.get(algo), alpha=0.8, lw=1.2, label=algo if i == 0 else None)
+            axes[0].plot(xs, [c["tsr"] for c in r["curve"]], **kw)
+            axes[1].plot(xs, [np.nan if c["train_tsr"] is None else c["train_tsr"] for c in r["curve"]], **kw)
+            axes[2].plot(xs, [c["acr"] for c in r["curve"]], **kw)
+    for ax in axes[:2]:
+        ax.axhline(THRESHOLD, color="r", ls=":", lw=1, label=f"TSR {THRESHOLD}")
+    if random:
+        axes[0].axhline(random["tsr"] or 0, color="k", ls="--", lw=1, label="random")
+        axes[2].axhline(random["acr"], color="k", ls="--", lw=1, label="random")
+    for ax, t in zip(axes, ("evaluation TSR (greedy)", "training TSR (sampled, recent episodes)",
+                            "evaluation return (ACR)")):
+        ax.set_title(t)
+        ax.set_xlabel("env steps")
+        ax.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
-    print(f"\n{'seed':>4} {'TSR':>5} {'ACR':>8} {'intent':>6} {'steps/s':>8} {'wall s':>7}  result "
-          f"(criterion: TSR >= {random_tsr:.2f} + 0.5)")
-    for seed, s in results.items():
-        print(f"{seed:>4} {s['tsr']:5.2f} {s['acr']:8.1f} {s['intent_accuracy'] or float('nan'):6.2f} "
-              f"{s['env_steps_per_s']:8.1f} {s['wall_s']:7.0f}  {'PASS' if s['pass'] else 'FAIL'}")
-    (out / "bench.json").write_text(json.dumps({"random": rnd, "env": env_cfg, "learner": learner, "run": run,
-                                                "results": {str(k): v for k, v in results.items()}}, indent=2))
-    print(f"curves: {out / 'curves.png'}; details: {out / 'bench.json'}")
-    return 0 if all(s["pass"] for s in results.values()) else 1
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--algos", nargs="+", default=["mappo", "ippo"])
+    ap.add_argument("--world", default="navigation")
+    ap.add_argument("--n", type=int, default=4)
+    ap.add_argument("--steps", type=int, default=400_000)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--eval-every", type=int, default=20_000)
+    ap.add_argument("--eval-episodes", type=int, default=20)
+    ap.add_argument("--num-envs", type=int, default=8)
+    ap.add_argument("--window", type=int, default=50, help="training episodes in the training TSR")
+    ap.add_argument("--jobs", type=int, default=1, help="runs at once (one process each)")
+    ap.add_argument("--out", default="results/bench_learning")
+    ap.add_argument("--independent-root", default=str(ROOT / "results"),
+                    help="where IPPO's R_indep goes (<root>/independent/<world>_n<n>.json)")
+    ap.add_argument("--set", action="append", default=[], help="learner key=value or env.key=value (YAML value)")
+    ap.add_argument("--aggregate-only", action="store_true", help="only re-read finished runs and redraw")
+    ap.add_argument("--child", help=argparse.SUPPRESS)  # "algo:seed": run one, in this process
+    args = ap.parse_args()
+    base = Path(args.out) / f"{args.world}_n{args.n}"
+
+    if args.child:
+        algo, seed = args.child.split(":")
+        run_one(args, algo, int(seed), base / algo / f"seed_{seed}")
+        return 0
+
+    st = settings(args)
+    print(f"{args.world} n={args.n} env {st['env'] or '(defaults)'}; run {st['run']}; learners {st['learners']}")
+    base.mkdir(parents=True, exist_ok=True)
+    if not args.aggregate_only:
+        from iso_mj.envs import make_env
+        from iso_mj.experiment.runner import train
+
+        rnd = train(lambda i: make_env(args.world, n_agents=args.n, **st["env"]), "random",
+                    {**st["run"], "steps": 1, "eval_every": 1, "seed": 0}, out=base / "random")
+        print(f"random policy: TSR {rnd['tsr']}, ACR {rnd['acr']:.1f} on {args.eval_episodes} episodes")
+        jobs = [(a, s) for a in args.algos for s in args.seeds]
+        passthrough = [x for x in sys.argv[1:]]
+        running: list[subprocess.Popen] = []
+        for algo, seed in jobs:
+            while len(running) >= args.jobs:
+                running = [p for p in running if p.poll() is None]
+                time.sleep(1.0)
+            running.append(subprocess.Popen([sys.executable, __file__, *passthrough, "--child", f"{algo}:{seed}"]))
+        for p in running:
+            p.wait()
+    random = json.loads((base / "random" / "summary.json").read_text()) if (base / "random" / "summary.json").is_file() else None
+
+    results: dict[str, dict[int, dict]] = {}
+    for algo in args.algos:
+        for seed in args.seeds:
+            r = read_run(base / algo / f"seed_{seed}", args.window)
+            if r is not None:
+                results.setdefault(algo, {})[seed] = r
+    agg = {a: aggregate(runs, args.steps) for a, runs in results.items()}
+
+    print(f"\n{'algo':>9} {'seed':>4} {'eval TSR':>8} {'best':>5} {'train TSR':>9} {'ACR':>8} {'steps to 0.9':>12} "
+          f"{'steps/s':>8} {'wall s':>7}")
+    for algo, runs in results.items():
+        for seed, r in sorted(runs.items()):
+            hit = r["steps_to_threshold"]
+            print(f"{algo:>9} {seed:>4} {r['final_tsr']:8.2f} {r['best_tsr']:5.2f} {r['final_train_tsr'] or float('nan'):9.2f} "
+                  f"{r['final_acr']:8.1f} {hit if hit is not None else 'never':>12} {r['env_steps_per_s']:8.0f} "
+                  f"{r['wall_s'] or float('nan'):7.0f}")
+        a = agg[algo]
+        print(f"{algo:>9}  all: final TSR {a['final_tsr_mean']:.2f} {a['final_tsr_ci95']}; steps to {THRESHOLD}: "
+              f"{a['steps_to_threshold_mean']} {a['steps_to_threshold_ci95']}; passed {len(a['passed'])}/{len(runs)}")
+
+    if "ippo" in results:  # R_indep for CE: the mean IPPO evaluation result over seeds
+        path = Path(args.independent_root) / "independent" / f"{args.world}_n{args.n}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        a = agg["ippo"]
+        path.write_text(json.dumps({
+            "learner": "ippo", "world": args.world, "n_agents": args.n, "acr": a["final_acr_mean"],
+            "acr_ci95": a["final_acr_ci95"], "tsr": a["final_tsr_mean"], "seeds": a["seeds"],
+            "per_seed": {str(s): {"acr": r["final_acr"], "tsr": r["final_tsr"]} for s, r in results["ippo"].items()},
+            "env": st["env"], "run": st["run"], "learner_config": st["learners"].get("ippo", {}),
+            "source": str(base / "ippo"), "versions": versions(),
+            "note": "R_indep of the CE metric: greedy evaluation ACR of IPPO (decentralised values), mean over seeds",
+        }, indent=2) + "\n")
+        print(f"R_indep (IPPO ACR {a['final_acr_mean']:.1f}) -> {path}")
+
+    title = f"{args.world} n={args.n}, {args.steps:,} env steps, env {st['env']}"
+    plot(base / "curves.png", title, results, random)
+    (base / "bench.json").write_text(json.dumps({
+        "settings": st, "threshold": THRESHOLD, "criterion": f"greedy evaluation TSR >= {THRESHOLD} within {args.steps} env steps",
+        "versions": versions(), "random": random, "aggregate": agg,
+        "results": {a: {str(s): r for s, r in runs.items()} for a, runs in results.items()},
+    }, indent=2) + "\n")
+    print(f"curves: {base / 'curves.png'}; details: {base / 'bench.json'}")
+    ok = all(len(agg[a]["passed"]) == len(results[a]) for a in agg if a == "mappo")
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

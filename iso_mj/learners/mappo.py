@@ -1,0 +1,438 @@
+"""MAPPO: PPO with one shared actor and a centralised value (Yu et al. 2022), Table 6 sizes.
+
+Reads top to bottom:
+
+Acting.  One actor for every agent (parameter sharing): pi(a | o_i, id_i), the one-hot
+agent id appended to the observation.  Discrete: a Categorical over logits.  Box: a
+Gaussian over the action in normalised units [-1, 1] with a state-independent log-std
+(no tanh); the env gets the sample mapped onto [low, high] and clipped, while the
+log-probability is that of the unclipped sample (the clipped action is only what the
+env sees).  Greedy (explore=False): argmax / the mean.
+
+Rollout.  ``observe`` fills a buffer of T = ``rollout_length`` steps x B worlds x N
+slots; ``update`` does nothing ({}) until it is full, then runs PPO on it and empties it.
+The behaviour log-probabilities and values are recomputed at the start of ``update``
+with the networks that acted (they have not changed since the rollout began), so the
+learner needs nothing from ``act`` but the unclipped Box samples.
+
+Values.  MAPPO: V(s, id_i) on the env state (Transition.state) with agent i's one-hot id
+(rewards are per agent, so is the value).  IPPO (``ippo.py``): V(o_i, id_i), the same
+learner otherwise.  The value net predicts normalised returns (``ValueNorm``).
+
+GAE (Schulman et al. 2016), per agent slot, with lambda = 0.95:
+
+    delta_t = r_t + gamma * b_t * V(s_{t+1}) - V(s_t)      b_t = next_masks (not terminated)
+    A_t     = delta_t + gamma * lambda * c_t * A_{t+1}       c_t = step t+1 continues the episode
+
+so a terminated agent bootstraps nothing, a truncated episode (time limit, checkpoint
+boundary) bootstraps from V(s_{t+1}) of its real last state, and the recursion stops at
+every episode end.  Step t+1 continues step t when the world did not truncate, its state
+at t+1 is the next_state of t (a world that was reset starts elsewhere), and the agent is
+in play at t+1.  Agents out of play (mask False) take no part in any loss.
+
+Loss (per minibatch, over agents in play):
+
+    L_actor  = -mean min(rho A, clip(rho, 1 - eps, 1 + eps) A) - entropy_coef * mean H
+    L_critic = mean max(huber(V - R), huber(V_clip - R))   (normalised units; PPO value clipping)
+
+with rho = pi / pi_old, A normalised over the rollout, R = A + V_old.  Adam (eps 1e-5) for
+each net, gradient norms clipped at ``max_grad_norm``, ``epochs`` passes of
+``minibatches`` minibatches.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from pydantic import Field
+from torch import Tensor, nn
+
+from iso_mj.learners.base import (
+    ActOutput,
+    EnvSpec,
+    Learner,
+    LearnerConfig,
+    NonFiniteLossError,
+    Transition,
+    register,
+)
+from iso_mj.models.nets import Activation, ValueNorm, forward_fast, ortho_mlp
+
+__all__ = ["MAPPO", "MAPPOConfig", "RolloutBuffer", "gae"]
+
+
+class MAPPOConfig(LearnerConfig):
+    """MAPPO hyperparameters: Table 6 where it gives them ([64, 64], clip 0.2, lambda 0.95),
+    else the MAPPO code's defaults (Yu et al. 2022)."""
+
+    actor_hidden: tuple[int, ...] = Field((64, 64), description="Actor MLP hidden sizes (Table 6: [64, 64]).")
+    critic_hidden: tuple[int, ...] = Field((64, 64), description="Value MLP hidden sizes (Table 6: [64, 64]).")
+    activation: Activation = Field("tanh", description="Hidden activation of both nets.")
+    lr_actor: float = Field(5e-4, gt=0, description="Actor Adam learning rate (MAPPO code: 5e-4).")
+    lr_critic: float = Field(5e-4, gt=0, description="Value Adam learning rate (MAPPO code: 5e-4).")
+    adam_eps: float = Field(1e-5, gt=0, description="Adam epsilon (MAPPO code: 1e-5).")
+    gamma: float = Field(0.99, ge=0, le=1, description="Discount factor.")
+    gae_lambda: float = Field(0.95, ge=0, le=1, description="GAE lambda (Table 6: 0.95).")
+    clip: float = Field(0.2, gt=0, description="PPO ratio clip epsilon (Table 6: 0.2).")
+    value_clip: float = Field(0.2, ge=0, description="PPO value clipping around the old prediction, normalised units (0 = off).")
+    huber_delta: float = Field(10.0, gt=0, description="Huber delta of the value loss (MAPPO code: 10).")
+    rollout_length: int = Field(256, ge=1, description="T: steps per world in one rollout; an update every T x B env steps.")
+    epochs: int = Field(5, ge=1, description="PPO epochs over each rollout (MAPPO code: 5-15).")
+    minibatches: int = Field(4, ge=1, description="Minibatches per epoch (the rollout's agent-steps split evenly).")
+    entropy_coef: float = Field(0.01, ge=0, description="Entropy bonus (MAPPO code: 0.01).")
+    max_grad_norm: float = Field(10.0, gt=0, description="Gradient-norm clip per net and step (MAPPO code: 10).")
+    value_norm: bool = Field(True, description="Normalise value targets with running statistics (ValueNorm).")
+    advantage_norm: bool = Field(True, description="Normalise advantages over the rollout's agents in play.")
+    agent_id: bool = Field(True, description="One-hot agent id appended to the actor's (and value's) input.")
+    log_std_init: float = Field(0.0, description="Initial log-std of the Box Gaussian (normalised units).")
+
+
+# ---------------------------------------------------------------------------
+# GAE
+# ---------------------------------------------------------------------------
+
+
+def gae(rewards: np.ndarray, values: np.ndarray, next_values: np.ndarray, bootstrap: np.ndarray,
+        cont: np.ndarray, gamma: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
+    """Advantages and returns (both shaped like `rewards`, time first).
+
+    bootstrap[t]: 1 where V(s_{t+1}) counts (not terminated); cont[t]: 1 where step t+1
+    continues the same trajectory (see the module docstring)."""
+    adv = np.zeros_like(rewards, dtype=np.float32)
+    last = np.zeros_like(rewards[0], dtype=np.float32)
+    for t in range(len(rewards) - 1, -1, -1):
+        delta = rewards[t] + gamma * next_values[t] * bootstrap[t] - values[t]
+        last = delta + gamma * lam * cont[t] * last
+        adv[t] = last
+    return adv, adv + values
+
+
+def continuation(state: np.ndarray, next_state: np.ndarray, masks: np.ndarray, next_masks: np.ndarray,
+                 truncated: np.ndarray) -> np.ndarray:
+    """(T, B, N) bool: step t+1 of slot (b, i) continues the trajectory of step t."""
+    T = len(state)
+    same = np.zeros(truncated.shape, bool)  # (T, B)
+    if T > 1:
+        same[:-1] = (state[1:] == next_state[:-1]).all(-1) & ~truncated[:-1]
+    cont = next_masks & same[..., None]
+    cont[:-1] &= masks[1:]
+    return cont
+
+
+# ---------------------------------------------------------------------------
+# Rollout buffer
+# ---------------------------------------------------------------------------
+
+
+class RolloutBuffer:
+    """T x B transitions in preallocated arrays (allocated at the first observe, when B is known)."""
+
+    def __init__(self, T: int, spec: EnvSpec):
+        self.T, self.spec, self.t, self.B = T, spec, 0, 0
+        self.data: dict[str, np.ndarray] = {}
+
+    def _allocate(self, B: int) -> None:
+        T, s = self.T, self.spec
+        N, d, S = s.n_agents, s.obs_dim, s.state_dim
+        act = ((T, B, N), np.int64) if s.discrete else ((T, B, N, s.action_dim), np.float32)
+        self.B = B
+        self.data = {
+            "obs": np.zeros((T, B, N, d), np.float32), "state": np.zeros((T, B, S), np.float32),
+            "masks": np.zeros((T, B, N), bool), "actions": np.zeros(*act),
+            "rewards": np.zeros((T, B, N), np.float32), "next_obs": np.zeros((T, B, N, d), np.float32),
+            "next_state": np.zeros((T, B, S), np.float32), "next_masks": np.zeros((T, B, N), bool),
+            "truncated": np.zeros((T, B), bool),
+        }
+
+    @property
+    def full(self) -> bool:
+        return self.B > 0 and self.t >= self.T
+
+    def add(self, rows: dict[str, np.ndarray]) -> None:
+        B = len(rows["obs"])
+        if B != self.B:
+            if self.t:
+                raise ValueError(f"rollout holds {self.B} worlds per step, got a batch of {B}")
+            self._allocate(B)
+        for k, v in rows.items():
+            self.data[k][self.t] = v
+        self.t += 1
+
+    def state_dict(self) -> dict:
+        return {"t": self.t, "B": self.B, "data": {k: v[: self.t].copy() for k, v in self.data.items()}}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.t = 0
+        if state["B"]:
+            self._allocate(int(state["B"]))
+            for k, v in state["data"].items():
+                self.data[k][: len(v)] = v
+        self.t = int(state["t"])
+
+
+def _check(name: str, value: Tensor) -> None:
+    """Raise NonFiniteLossError if the scalar `value` is NaN or inf."""
+    if not bool(torch.isfinite(value)):
+        raise NonFiniteLossError(name, float(value.detach()))
+
+
+# ---------------------------------------------------------------------------
+# The learner
+# ---------------------------------------------------------------------------
+
+
+@register("mappo", MAPPOConfig)
+class MAPPO(Learner):
+    """Shared actor with agent ids, centralised value V(s, id); see the module docstring."""
+
+    discrete_actions = True
+    continuous_actions = True
+    on_policy = True
+    centralised_critic: ClassVar[bool] = True
+
+    def __init__(self, spec: EnvSpec, config: MAPPOConfig, seed: int = 0):
+        super().__init__(spec, config, seed)
+        cfg = config
+        N, d, A = spec.n_agents, spec.obs_dim, spec.action_dim
+        self.N, self.A = N, A
+        self._eye = torch.eye(N) if cfg.agent_id else torch.zeros(N, 0)
+        with torch.random.fork_rng(devices=[]):  # initialisation from the seed, global RNG untouched
+            torch.manual_seed(seed)
+            self.actor = ortho_mlp(d + self._eye.shape[1], cfg.actor_hidden, A, cfg.activation, out_gain=0.01)
+            self.critic = ortho_mlp(self._critic_dim(), cfg.critic_hidden, 1, cfg.activation, out_gain=1.0)
+        self.log_std = nn.Parameter(torch.full((A,), float(cfg.log_std_init))) if not spec.discrete else None
+        actor_params = list(self.actor.parameters()) + ([self.log_std] if self.log_std is not None else [])
+        self.actor_opt = torch.optim.Adam(actor_params, lr=cfg.lr_actor, eps=cfg.adam_eps)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic, eps=cfg.adam_eps)
+        self.value_norm = ValueNorm()
+        self.gen = torch.Generator().manual_seed(seed)  # sampling and minibatch order: own stream
+        self.buffer = RolloutBuffer(cfg.rollout_length, spec)
+        self.n_updates = 0
+        self._last: tuple[np.ndarray, np.ndarray] | None = None  # (env actions, unclipped normalised) of the last explore act
+        if not spec.discrete:
+            space = spec.action_space
+            low = np.asarray(space.low, np.float32).reshape(-1)
+            high = np.asarray(space.high, np.float32).reshape(-1)
+            self._bounded = bool(np.isfinite(low).all() and np.isfinite(high).all())
+            self._low, self._high = (low, high) if self._bounded else (np.zeros_like(low), np.zeros_like(low))
+            self._shape = tuple(space.shape)
+
+    # ------------------------------------------------------------------ inputs
+
+    def _critic_dim(self) -> int:
+        """MAPPO: the env state and the agent id."""
+        return self.spec.state_dim + self._eye.shape[1]
+
+    def _actor_in(self, obs: Tensor) -> Tensor:
+        """(..., N, d) -> (..., N, d + N): the observation and the one-hot agent id."""
+        if not self._eye.shape[1]:
+            return obs
+        return torch.cat([obs, self._eye.expand(*obs.shape[:-1], self.N)], -1)
+
+    def _critic_in(self, obs: Tensor, state: Tensor) -> Tensor:
+        """(..., N, d), (..., S) -> (..., N, S + N): V(s, id_i) (IPPO overrides this)."""
+        s = state.unsqueeze(-2).expand(*state.shape[:-1], self.N, state.shape[-1])
+        return torch.cat([s, self._eye.expand(*s.shape[:-1], self._eye.shape[1])], -1)
+
+    # ------------------------------------------------------------------ Box units
+
+    def _to_env(self, a: np.ndarray) -> np.ndarray:
+        """Normalised [-1, 1] -> env units, clipped to the space."""
+        if not self._bounded:
+            return a.astype(np.float32)
+        env = self._low + (a + 1.0) * 0.5 * (self._high - self._low)
+        return np.clip(env, self._low, self._high).astype(np.float32)
+
+    def _from_env(self, env: np.ndarray) -> np.ndarray:
+        if not self._bounded:
+            return env.astype(np.float32)
+        return (2.0 * (env - self._low) / (self._high - self._low) - 1.0).astype(np.float32)
+
+    # ------------------------------------------------------------------ acting
+
+    def _dist(self, x: Tensor):
+        out = self.actor(x)
+        if self.spec.discrete:
+            return torch.distributions.Categorical(logits=out)
+        return torch.distributions.Normal(out, self.log_std.exp().expand_as(out))
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, masks: np.ndarray, explore: bool, carry: np.ndarray | None = None) -> ActOutput:
+        B, N = masks.shape
+        out = forward_fast(self.actor, self._actor_in(torch.as_tensor(obs, dtype=torch.float32)))
+        if self.spec.discrete:
+            if explore:  # Gumbel-max: argmax(logits + G) is a Categorical(logits) sample; -log E ~ Gumbel
+                out = out - torch.empty_like(out).exponential_(generator=self.gen).log_()
+            idx = out.argmax(-1)
+            return ActOutput(idx.numpy() + int(self.spec.action_space.start), carry)
+        if explore:
+            noise = torch.randn(out.shape, generator=self.gen)
+            out = out + self.log_std.exp() * noise
+        raw = out.numpy()
+        env = self._to_env(raw)
+        if explore:
+            self._last = (env, raw)
+        return ActOutput(env.reshape(B, N, *self._shape), carry)
+
+    # ------------------------------------------------------------------ storing
+
+    def observe(self, batch: Transition) -> None:
+        B = len(batch.obs)
+        if self.spec.discrete:
+            actions = batch.actions
+        else:
+            env = np.asarray(batch.actions, np.float32).reshape(B, self.N, self.A)
+            last = self._last
+            # the unclipped sample of the act that produced these actions, else the actions themselves
+            actions = last[1] if last is not None and last[0].shape == env.shape and np.array_equal(last[0], env) \
+                else self._from_env(env)
+            self._last = None
+        self.buffer.add({
+            "obs": batch.obs, "state": batch.state, "masks": batch.masks, "actions": actions,
+            "rewards": batch.rewards, "next_obs": batch.next_obs, "next_state": batch.next_state,
+            "next_masks": batch.next_masks, "truncated": batch.truncated,
+        })
+
+    # ------------------------------------------------------------------ learning
+
+    def update(self) -> dict[str, float]:
+        """PPO on the full rollout, then an empty buffer; {} while the rollout fills."""
+        if not self.buffer.full:
+            return {}
+        metrics = self._ppo(self.buffer.data)
+        self.buffer.t = 0
+        self.n_updates += 1
+        metrics["train/updates"] = float(self.n_updates)
+        return metrics
+
+    def _values(self, obs: Tensor, state: Tensor) -> Tensor:
+        """Value net outputs (normalised units), (..., N)."""
+        return self.critic(self._critic_in(obs, state)).squeeze(-1)
+
+    def _ppo(self, data: dict[str, np.ndarray]) -> dict[str, float]:
+        cfg = self.config
+        t = {k: torch.as_tensor(v) for k, v in data.items()}
+        masks = t["masks"]
+
+        # ---- behaviour log-probs and values (the nets have not changed since the rollout began)
+        with torch.no_grad():
+            x_actor = self._actor_in(t["obs"])
+            x_critic = self._critic_in(t["obs"], t["state"])
+            v_raw = self.critic(x_critic).squeeze(-1)
+            values = self.value_norm.denormalize(v_raw)
+            next_values = self.value_norm.denormalize(self._values(t["next_obs"], t["next_state"]))
+        cont = continuation(data["state"], data["next_state"], data["masks"], data["next_masks"], data["truncated"])
+        adv, ret = gae(data["rewards"], values.numpy(), next_values.numpy(), data["next_masks"].astype(np.float32),
+                       cont.astype(np.float32), cfg.gamma, cfg.gae_lambda)
+
+        # ---- the agents in play, flattened
+        sel = masks.reshape(-1)
+        xa = x_actor.reshape(-1, x_actor.shape[-1])[sel]
+        xc = x_critic.reshape(-1, x_critic.shape[-1])[sel]
+        acts = t["actions"].reshape(-1, *t["actions"].shape[3:])[sel]
+        adv_t = torch.as_tensor(adv).reshape(-1)[sel]
+        ret_t = torch.as_tensor(ret).reshape(-1)[sel]
+        _check("returns", ret_t.sum())  # before any optimiser step: the learner stays unchanged
+        with torch.no_grad():
+            logp_old = self._logp(self._dist(xa), acts)
+        if cfg.advantage_norm and len(adv_t) > 1:
+            adv_t = (adv_t - adv_t.mean()) / (adv_t.std() + 1e-8)
+        if cfg.value_norm:
+            self.value_norm.update(ret_t)
+            target = self.value_norm.normalize(ret_t)
+            v_old = self.value_norm.normalize(values.reshape(-1)[sel])
+        else:
+            target, v_old = ret_t, v_raw.reshape(-1)[sel]
+
+        # ---- epochs of minibatches
+        M = len(adv_t)
+        n_mb = max(1, min(cfg.minibatches, M))
+        acc = {"losses/actor": 0.0, "losses/critic": 0.0, "actor/entropy": 0.0, "actor/approx_kl": 0.0,
+               "actor/clip_fraction": 0.0, "grad_norm/actor": 0.0, "grad_norm/critic": 0.0}
+        steps = 0
+        for _ in range(cfg.epochs):
+            perm = torch.randperm(M, generator=self.gen)
+            for mb in perm.tensor_split(n_mb):
+                dist = self._dist(xa[mb])
+                logp = self._logp(dist, acts[mb])
+                entropy = dist.entropy()
+                if not self.spec.discrete:
+                    entropy = entropy.sum(-1)
+                log_ratio = logp - logp_old[mb]
+                ratio = log_ratio.exp()
+                a = adv_t[mb]
+                l_actor = -torch.min(ratio * a, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * a).mean() \
+                    - cfg.entropy_coef * entropy.mean()
+                v = self.critic(xc[mb]).squeeze(-1)
+                l_v = F.huber_loss(v, target[mb], reduction="none", delta=cfg.huber_delta)
+                if cfg.value_clip > 0:
+                    v_clip = v_old[mb] + (v - v_old[mb]).clamp(-cfg.value_clip, cfg.value_clip)
+                    l_v = torch.max(l_v, F.huber_loss(v_clip, target[mb], reduction="none", delta=cfg.huber_delta))
+                l_critic = l_v.mean()
+                _check("actor", l_actor)
+                _check("critic", l_critic)
+                self.actor_opt.zero_grad(set_to_none=True)
+                self.critic_opt.zero_grad(set_to_none=True)
+                (l_actor + l_critic).backward()
+                g_a = nn.utils.clip_grad_norm_(self.actor_opt.param_groups[0]["params"], cfg.max_grad_norm)
+                g_c = nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.max_grad_norm)
+                self.actor_opt.step()
+                self.critic_opt.step()
+                with torch.no_grad():
+                    acc["losses/actor"] += float(l_actor)
+                    acc["losses/critic"] += float(l_critic)
+                    acc["actor/entropy"] += float(entropy.mean())
+                    acc["actor/approx_kl"] += float(((ratio - 1) - log_ratio).mean())
+                    acc["actor/clip_fraction"] += float(((ratio - 1).abs() > cfg.clip).float().mean())
+                    acc["grad_norm/actor"] += float(g_a)
+                    acc["grad_norm/critic"] += float(g_c)
+                steps += 1
+        out = {k: v / steps for k, v in acc.items()}
+        with torch.no_grad():
+            pred = values.reshape(-1)[sel]
+            var = float(ret_t.var()) if M > 1 else 0.0
+            out["critic/explained_variance"] = 1.0 - float((ret_t - pred).var()) / var if var > 0 else 0.0
+            out["critic/value_mean"] = float(pred.mean())
+            out["critic/return_mean"] = float(ret_t.mean())
+            mean, std = self.value_norm.stats()
+            out["value_norm/mean"], out["value_norm/std"] = float(mean), float(std)
+            out["train/agent_steps"] = float(M)
+            if self.log_std is not None:
+                out["actor/std"] = float(self.log_std.exp().mean())
+        return out
+
+    def _logp(self, dist, actions: Tensor) -> Tensor:
+        if self.spec.discrete:
+            return dist.log_prob(actions - int(self.spec.action_space.start))
+        return dist.log_prob(actions).sum(-1)
+
+    # ------------------------------------------------------------------ state
+
+    def _modules(self) -> dict[str, nn.Module]:
+        return {"actor": self.actor, "critic": self.critic, "value_norm": self.value_norm}
+
+    def state_dict(self) -> dict:
+        return {
+            "modules": {k: m.state_dict() for k, m in self._modules().items()},
+            "log_std": None if self.log_std is None else self.log_std.detach().clone(),
+            "optimizers": {"actor": self.actor_opt.state_dict(), "critic": self.critic_opt.state_dict()},
+            "buffer": self.buffer.state_dict(),
+            "gen": self.gen.get_state(),
+            "n_updates": self.n_updates,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for k, m in self._modules().items():
+            m.load_state_dict(state["modules"][k])
+        if self.log_std is not None:
+            with torch.no_grad():
+                self.log_std.copy_(state["log_std"])
+        self.actor_opt.load_state_dict(state["optimizers"]["actor"])
+        self.critic_opt.load_state_dict(state["optimizers"]["critic"])
+        self.buffer.load_state_dict(state["buffer"])
+        self.gen.set_state(state["gen"])
+        self.n_updates = int(state["n_updates"])
+        self._last = None
