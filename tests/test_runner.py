@@ -14,6 +14,7 @@ from iso_mj.config import ConfigError
 from iso_mj.envs import make_env
 from iso_mj.envs.registry import WORLDS
 from iso_mj.experiment.checkpoints import CheckpointError, load_checkpoint, load_policy
+from iso_mj.experiment.run_folder import RunFolderError
 from iso_mj.experiment.metrics import (
     IntentAccuracy,
     convergence_speed,
@@ -146,7 +147,7 @@ def test_resume_errors_are_clear(tmp_path):
     with pytest.raises(CheckpointError, match="corrupt"):
         train(nav, "iso_magcg", run, TINY, out=tmp_path / "bad", resume=True)
     train(nav, "iso_magcg", run, TINY, out=tmp_path / "ok")
-    with pytest.raises(RunError, match="learner_config"):
+    with pytest.raises(RunFolderError, match="learner_config"):
         train(nav, "iso_magcg", run, {**TINY, "gamma": 0.5}, out=tmp_path / "ok", resume=True)
 
 

@@ -61,8 +61,9 @@ def versions() -> dict[str, str]:
     import iso_mj
     from iso_mj.experiment.checkpoints import VERSION
 
-    return {"iso_mj": iso_mj.__version__, "checkpoint_format": str(VERSION), "mujoco": mujoco.__version__,
-            "torch": torch.__version__, "numpy": numpy.__version__}
+    found = {"iso_mj": iso_mj.__version__, "checkpoint_format": VERSION, "mujoco": mujoco.__version__,
+             "torch": torch.__version__, "numpy": numpy.__version__}
+    return {k: str(v) for k, v in found.items()}  # plain str (torch's is a str subclass YAML cannot dump)
 
 
 def env_fingerprint(env: Any) -> dict[str, Any]:
@@ -160,10 +161,8 @@ class RunFolder:
     def _check(self, resume: bool, force: bool) -> None:
         present = [name for name in RUN_FILES if (self.path / name).exists()]
         if resume:
-            if not (self.path / "checkpoint.pt").is_file():
-                raise RunFolderError(f"cannot resume: no checkpoint at {self.path / 'checkpoint.pt'}; "
-                                     "train without --resume to start the run")
-        elif present and not force:
+            return  # the checkpoint's own checks (load_checkpoint, check_resume) come next
+        if present and not force:
             raise RunFolderError(
                 f"run folder {self.path} already holds a run ({', '.join(present)}); pass --resume to continue it, "
                 "--force to replace it, or choose another --out"

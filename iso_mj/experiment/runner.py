@@ -46,6 +46,7 @@ from pydantic import Field
 
 from iso_mj.config import ConfigError, _Strict
 from iso_mj.experiment.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from iso_mj.experiment.run_folder import RunFolder, check_resume, env_fingerprint, versions
 from iso_mj.experiment.metrics import (
     IntentAccuracy,
     average_cumulative_reward,
@@ -126,6 +127,7 @@ class Runner:
         callbacks: Sequence[Callback] = (),
         resume: bool = False,
         meta: dict | None = None,
+        force: bool = False,
     ):
         self.run_cfg = run if isinstance(run, RunConfig) else _validate_run(run)
         self.learner_name = learner
@@ -156,7 +158,9 @@ class Runner:
                          "checkpoint_step": None}
         self.last_metrics: dict[str, float] = {}
         self.recent_returns: list[float] = []
-        self.resume = resume
+        self.resume, self.force = resume, force  # force: replace a run already in `out`
+        self.env_info = env_fingerprint(probe)  # what a resume must match (run_folder.check_resume)
+        self.folder: RunFolder | None = None  # the locked run folder while run() runs
         self.checkpoint_path = self.out / "checkpoint.pt" if self.out is not None else None
 
     # ------------------------------------------------------------------ bookkeeping
@@ -167,7 +171,8 @@ class Runner:
 
     def resolved_config(self) -> dict:
         return {"learner": self.learner_name, "learner_config": self.learner_cfg.model_dump(mode="json"),
-                "run": self.run_cfg.model_dump(mode="json"), "spec": self.spec.to_dict(), "meta": self.meta}
+                "run": self.run_cfg.model_dump(mode="json"), "spec": self.spec.to_dict(), "meta": self.meta,
+                "env": self.env_info, "versions": versions()}
 
     def _payload(self) -> dict:
         return {
@@ -179,6 +184,7 @@ class Runner:
             "torch_rng": torch.get_rng_state(),
             "seed_rngs": [r.bit_generator.state for r in self.seed_rngs],
             "runner": dict(self.counters),
+            "recent_returns": list(self.recent_returns),
             "resolved_config": self.resolved_config(),
         }
 
@@ -192,23 +198,15 @@ class Runner:
         if self.checkpoint_path is None:
             raise CheckpointError("--resume needs an output folder")
         payload = load_checkpoint(self.checkpoint_path)
-        mine = self.resolved_config()
-        theirs = payload.get("resolved_config", {})
-        for key in ("learner", "learner_config", "spec"):
-            if theirs.get(key) != mine[key]:
-                raise RunError(f"cannot resume {self.checkpoint_path}: its {key} differs from this run's")
-        for key in ("seed", "num_envs", "eval_every", "eval_episodes", "max_episode_steps"):
-            if theirs.get("run", {}).get(key) != mine["run"][key]:
-                raise RunError(f"cannot resume {self.checkpoint_path}: run {key} was {theirs.get('run', {}).get(key)!r}, now {mine['run'][key]!r}")
+        check_resume(payload.get("resolved_config", {}), self.resolved_config(), self.checkpoint_path)
         self.learner.load_state_dict(payload["learner_state"])
         torch.set_rng_state(payload["torch_rng"])
         for r, st in zip(self.seed_rngs, payload["seed_rngs"]):
             r.bit_generator.state = st
         self.counters = dict(payload["runner"])
+        self.recent_returns = list(payload.get("recent_returns", []))
         # metrics.jsonl: keep the lines of the evaluations the checkpoint knows of
-        mpath = self.out / "metrics.jsonl"
-        lines = mpath.read_text().splitlines()[: self.counters["evals"]] if mpath.exists() else []
-        mpath.write_text("".join(line + "\n" for line in lines))
+        self.folder.write_jsonl("metrics.jsonl", self.folder.read_jsonl("metrics.jsonl")[: self.counters["evals"]])
 
     # ------------------------------------------------------------------ stepping
 
@@ -282,8 +280,7 @@ class Runner:
         c["curve_tsr"].append(ev["tsr"])
         c["last_eval"], c["last_eval_step"] = ev, c["env_steps"]
         if self.out is not None:
-            with open(self.out / "metrics.jsonl", "a") as f:
-                f.write(json.dumps(_jsonable(record)) + "\n")
+            self.folder.append_jsonl("metrics.jsonl", _jsonable(record))
         self._checkpoint()
         self._reset_all()  # episodes restart at every checkpoint: exact resume (module docstring)
         self._emit("on_eval", record)
@@ -291,17 +288,24 @@ class Runner:
     # ------------------------------------------------------------------ the loop
 
     def run(self) -> dict:
-        if self.out is not None:
-            self.out.mkdir(parents=True, exist_ok=True)
+        """Train; with `out`, hold its lock throughout (run_folder.RunFolder: one owner, no silent overwrite)."""
+        self.folder = None if self.out is None else RunFolder.open(self.out, resume=self.resume, force=self.force)
+        try:
+            return self._run()
+        finally:
+            if self.folder is not None:
+                self.folder.release()
+
+    def _run(self) -> dict:
         if self.resume:
             self._restore()
         else:
             if self.out is not None:
-                (self.out / "metrics.jsonl").write_text("")
+                self.folder.write_jsonl("metrics.jsonl", [])
         if self.out is not None:
             cfg = self.resolved_config()
-            (self.out / "config.json").write_text(json.dumps(cfg, indent=2) + "\n")
-            (self.out / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+            self.folder.write_json("config.json", cfg)
+            self.folder.write_text("config.yaml", yaml.safe_dump(cfg, sort_keys=False))
         self._reset_all()
         rc = self.run_cfg
         self._emit("on_start", {"total_steps": rc.steps, "env_steps": self.counters["env_steps"],
@@ -328,7 +332,7 @@ class Runner:
             self.close()
         summary = self.summary()
         if self.out is not None:
-            (self.out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
+            self.folder.write_json("summary.json", _jsonable(summary))
         self._emit("on_end", summary)
         return summary
 
@@ -385,9 +389,10 @@ def _jsonable(x):
 
 
 def train(env_factory: EnvFactory, learner: str, run: dict | RunConfig, learner_cfg: dict | None = None,
-          out=None, callbacks: Sequence[Callback] = (), resume: bool = False, meta: dict | None = None) -> dict:
+          out=None, callbacks: Sequence[Callback] = (), resume: bool = False, meta: dict | None = None,
+          force: bool = False) -> dict:
     """Build a Runner and run it; returns the summary."""
-    return Runner(env_factory, learner, run, learner_cfg, out, callbacks, resume, meta).run()
+    return Runner(env_factory, learner, run, learner_cfg, out, callbacks, resume, meta, force).run()
 
 
 class RichProgress(Callback):
