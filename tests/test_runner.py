@@ -14,6 +14,7 @@ from iso_mj.config import ConfigError
 from iso_mj.envs import make_env
 from iso_mj.envs.registry import WORLDS
 from iso_mj.experiment.checkpoints import CheckpointError, load_checkpoint, load_policy
+from iso_mj.experiment.evaluation import run_episodes
 from iso_mj.experiment.run_folder import RunFolderError
 from iso_mj.experiment.metrics import (
     IntentAccuracy,
@@ -24,6 +25,12 @@ from iso_mj.experiment.metrics import (
 )
 from iso_mj.experiment.runner import SUMMARY_KEYS, Callback, RunError, Runner, train
 
+# The runner's mechanics (resume, NaN stop, checkpoints) are tested on the replay-buffer
+# ISO-MAGCG, whose buffer the NaN test poisons; it is called iso_magcg_replay once the
+# on-policy ISO-MAGCG takes the name iso_magcg.
+from iso_mj.learners import base as _learners  # noqa: E402
+
+ALGO = "iso_magcg_replay" if "iso_magcg_replay" in _learners._MODULES else "iso_magcg"
 TINY = dict(actor_hidden=[16], critic_hidden=[16], gain_hidden=8, gain_heads=2, gain_layers=1,
             batch_size=16, learning_starts=32, buffer_size=2000, update_every=2)
 
@@ -65,7 +72,7 @@ class Recorder(Callback):
 def test_iso_magcg_runs_end_to_end_on_every_world(world, tmp_path):
     n = {"navigation": 3}.get(world, 4)
     rec = Recorder()
-    s = train(lambda i: make_env(world, n_agents=n, max_steps=20), "iso_magcg",
+    s = train(lambda i: make_env(world, n_agents=n, max_steps=20), ALGO,
               {"steps": 80, "seed": 0, "num_envs": 2, "eval_every": 40, "eval_episodes": 1},
               TINY, out=tmp_path, callbacks=[rec], meta={"world": world, "n_agents": n})
     assert set(SUMMARY_KEYS) <= set(s)
@@ -74,7 +81,7 @@ def test_iso_magcg_runs_end_to_end_on_every_world(world, tmp_path):
     assert s["ce"] is None and "unavailable" in s["ce_note"]
     lines = (tmp_path / "metrics.jsonl").read_text().splitlines()
     assert len(lines) == 2 and json.loads(lines[-1])["env_steps"] == 80
-    assert json.loads((tmp_path / "config.json").read_text())["learner"] == "iso_magcg"
+    assert json.loads((tmp_path / "config.json").read_text())["learner"] == ALGO
     assert (tmp_path / "config.yaml").is_file() and Path(s["checkpoint"]).is_file()
     assert rec.events["start"] == rec.events["end"] == 1 and rec.events["eval"] == 2 and rec.events["train"] == 40
     assert s["env_steps_per_s"] > 0 and s["updates"] > 0
@@ -114,10 +121,10 @@ class TinyParallelEnv(ParallelEnv):
         return obs, rew, term, trunc, {a: {} for a in obs}
 
 
-@pytest.mark.parametrize("learner", ["iso_magcg", "random"])
+@pytest.mark.parametrize("learner", [ALGO, "random"])
 def test_runner_works_with_a_foreign_parallel_env(learner, tmp_path):
     s = train(lambda i: TinyParallelEnv(), learner, {"steps": 60, "num_envs": 1, "eval_every": 30, "eval_episodes": 2},
-              TINY if learner == "iso_magcg" else None, out=tmp_path)
+              TINY if learner == ALGO else None, out=tmp_path)
     assert s["env_steps"] == 60 and s["tsr"] is None and s["intent_accuracy"] is None and s["ce"] is None
     assert s["acr"] is not None
 
@@ -128,11 +135,11 @@ def curve(path: Path) -> list[dict]:
 
 def test_resume_after_a_kill_continues_the_same_curve(tmp_path):
     run = {"steps": 120, "seed": 5, "num_envs": 2, "eval_every": 40, "eval_episodes": 1}
-    full = train(nav, "iso_magcg", run, TINY, out=tmp_path / "a")
+    full = train(nav, ALGO, run, TINY, out=tmp_path / "a")
     with pytest.raises(Kill):
-        train(nav, "iso_magcg", run, TINY, out=tmp_path / "b", callbacks=[KillAt(2)])
+        train(nav, ALGO, run, TINY, out=tmp_path / "b", callbacks=[KillAt(2)])
     assert len(curve(tmp_path / "b")) == 2
-    resumed = train(nav, "iso_magcg", run, TINY, out=tmp_path / "b", resume=True)
+    resumed = train(nav, ALGO, run, TINY, out=tmp_path / "b", resume=True)
     assert curve(tmp_path / "b") == curve(tmp_path / "a")
     for key in ("tsr", "acr", "env_steps", "updates", "episodes"):
         assert resumed[key] == full[key]
@@ -141,14 +148,14 @@ def test_resume_after_a_kill_continues_the_same_curve(tmp_path):
 def test_resume_errors_are_clear(tmp_path):
     run = {"steps": 40, "num_envs": 1, "eval_every": 40, "eval_episodes": 1}
     with pytest.raises(CheckpointError, match="no checkpoint"):
-        train(nav, "iso_magcg", run, TINY, out=tmp_path / "none", resume=True)
+        train(nav, ALGO, run, TINY, out=tmp_path / "none", resume=True)
     (tmp_path / "bad").mkdir()
     (tmp_path / "bad" / "checkpoint.pt").write_bytes(b"not a checkpoint at all")
     with pytest.raises(CheckpointError, match="corrupt"):
-        train(nav, "iso_magcg", run, TINY, out=tmp_path / "bad", resume=True)
-    train(nav, "iso_magcg", run, TINY, out=tmp_path / "ok")
+        train(nav, ALGO, run, TINY, out=tmp_path / "bad", resume=True)
+    train(nav, ALGO, run, TINY, out=tmp_path / "ok")
     with pytest.raises(RunFolderError, match="learner_config"):
-        train(nav, "iso_magcg", run, {**TINY, "gamma": 0.5}, out=tmp_path / "ok", resume=True)
+        train(nav, ALGO, run, {**TINY, "gamma": 0.5}, out=tmp_path / "ok", resume=True)
 
 
 def test_nan_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path):
@@ -158,7 +165,7 @@ def test_nan_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path):
     def poison():
         holder["runner"].learner.buffer.data["rewards"][:] = np.nan
 
-    runner = Runner(nav, "iso_magcg", run, TINY, out=tmp_path, callbacks=[KillAt(1, poison)])
+    runner = Runner(nav, ALGO, run, TINY, out=tmp_path, callbacks=[KillAt(1, poison)])
     holder["runner"] = runner
     with pytest.raises(RunError, match=r"loss 'critic' is nan.*last good checkpoint .*env step 40"):
         runner.run()
@@ -169,22 +176,25 @@ def test_nan_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path):
 
 
 def test_load_policy_acts_in_the_env(tmp_path):
-    s = train(nav, "iso_magcg", {"steps": 40, "num_envs": 1, "eval_every": 40, "eval_episodes": 1}, TINY, out=tmp_path)
+    s = train(nav, ALGO, {"steps": 40, "num_envs": 1, "eval_every": 40, "eval_episodes": 1}, TINY, out=tmp_path)
     env = nav(0)
     policy = load_policy(s["checkpoint"], env)
-    env.reset(seed=1)
-    while env.agents:
-        env.step(policy(env))
+    summary = run_episodes(env, policy, 2, seed=1)  # through the rollout layer: arrays, not env internals
+    assert summary.env_steps == sum(summary.lengths) > 0
     assert policy.last_intent_probs.shape == (3, len(env.intents))
+    again = run_episodes(lambda i: nav(i), load_policy(s["checkpoint"]), 2, seed=1, num_envs=2, threads=2)
+    assert again.returns == summary.returns and again.lengths == summary.lengths
+    with pytest.raises(TypeError, match="rollout"):
+        policy(env)  # it never reads the env's private observations
     with pytest.raises(CheckpointError, match="n=3"):
         load_policy(s["checkpoint"], make_env("navigation", n_agents=5))
 
 
 def test_bad_run_config_is_a_config_error():
     with pytest.raises(ConfigError, match="evaluate_every"):
-        Runner(nav, "iso_magcg", {"steps": 10, "evaluate_every": 3})
+        Runner(nav, ALGO, {"steps": 10, "evaluate_every": 3})
     with pytest.raises(ConfigError, match="steps"):
-        Runner(nav, "iso_magcg", {"steps": 0})
+        Runner(nav, ALGO, {"steps": 0})
 
 
 def test_metrics(tmp_path):
@@ -211,7 +221,7 @@ def test_cli_train_and_bad_config_exit_2(tmp_path):
     from iso_mj.cli import app
 
     cli = CliRunner()
-    args = ["train", "--scenario", "navigation", "--agents", "3", "--algo", "iso_magcg", "--steps", "40",
+    args = ["train", "--scenario", "navigation", "--agents", "3", "--algo", ALGO, "--steps", "40",
             "--seed", "1", "--out", str(tmp_path / "r"), "--num-envs", "1", "--eval-every", "40",
             "--set", "env.max_steps=20", "--set", "run.eval_episodes=1"]
     tiny = [x for k, v in TINY.items() for x in ("--set", f"{k}={json.dumps(v)}")]

@@ -29,6 +29,7 @@ import torch
 
 from iso_mj.atomic import atomic_write
 from iso_mj.learners.base import EnvSpec, Learner, make_learner
+from iso_mj.rollout import LearnerPolicy
 from iso_mj.safe_load import safe_torch_load
 
 FORMAT = "iso-mj-run-checkpoint"
@@ -112,23 +113,26 @@ def learner_from_checkpoint(payload: dict[str, Any]) -> Learner:
     return learner
 
 
-class CheckpointPolicy:
-    """A trained learner as a policy: ``policy(env) -> {agent: action}`` (greedy).
+class CheckpointPolicy(LearnerPolicy):
+    """A trained learner as a batch policy of the rollout layer (greedy; sampled with
+    ``explore=True``): ``act(obs, masks, state)`` on the (K, N, d) arrays, its GAIN hidden
+    state kept per world and zeroed where an episode starts.  Run it with
+    ``iso_mj.experiment.evaluation.run_episodes`` (or any loop on iso_mj.rollout).
 
-    Its GAIN hidden state is carried between calls and zeroed when the env is at the start
-    of an episode (``env.step_count == 0``) or on ``reset()``.  ``last_intent_probs``
-    holds the latest (N, |I|) intention distributions (for replays), or None.
+    ``intent_probs`` holds the last (K, N, |I|) intention distributions, ``last_intent_probs``
+    those of world 0 (N, |I|), or None.  ``act_dict`` acts for one world from an observation
+    dict, for code that holds dicts rather than a rollout.
     """
 
-    def __init__(self, learner: Learner, spec: EnvSpec):
-        self.learner, self.spec = learner, spec
-        self.reset()
+    def __init__(self, learner: Learner, spec: EnvSpec, explore: bool = False):
+        super().__init__(learner, explore=explore)
+        self.spec = spec
 
-    def reset(self) -> None:
-        self.carry = self.learner.initial_carry(1)
-        self.last_intent_probs: np.ndarray | None = None
+    @property
+    def last_intent_probs(self) -> np.ndarray | None:
+        return None if self.intent_probs is None else self.intent_probs[0]
 
-    def act(self, obs: dict[str, np.ndarray], possible_agents: list[str]) -> dict:
+    def act_dict(self, obs: dict[str, np.ndarray], possible_agents: list[str], new_episode: bool = False) -> dict:
         N, d = self.spec.n_agents, self.spec.obs_dim
         x = np.zeros((1, N, d), np.float32)
         m = np.zeros((1, N), bool)
@@ -136,34 +140,42 @@ class CheckpointPolicy:
             if a in obs:
                 x[0, i] = np.asarray(obs[a], np.float32).reshape(-1)
                 m[0, i] = True
-        out = self.learner.act(x, m, explore=False, carry=self.carry)
-        self.carry = out.carry
-        self.last_intent_probs = None if out.intent_probs is None else out.intent_probs[0]
-        return {a: out.actions[0, i] for i, a in enumerate(possible_agents) if m[0, i]}
+        if new_episode or self.starts is None or len(self.starts) != 1:
+            self.start(1)
+        actions = self.act(x, m, None)
+        return {a: actions[0, i] for i, a in enumerate(possible_agents) if m[0, i]}
 
     def __call__(self, env) -> dict:
-        if getattr(env, "step_count", None) == 0:
-            self.reset()
-        if not hasattr(env, "_observations"):
-            raise TypeError("policy(env) needs an iso-mj env; for other envs call policy.act(obs_dict, env.possible_agents)")
-        rows = env._observations()
-        idx = {a: i for i, a in enumerate(env.possible_agents)}
-        return self.act({a: rows[idx[a]] for a in env.agents}, list(env.possible_agents))
+        raise TypeError("a checkpoint policy acts on observations, not on the env: run it through the rollout "
+                        "layer (iso_mj.experiment.evaluation.run_episodes) or call policy.act_dict(obs, agents)")
 
 
-def load_policy(path: str | os.PathLike, env=None) -> CheckpointPolicy:
-    """The greedy policy of a run checkpoint; with `env`, check that it fits that env."""
+def check_fits(spec: EnvSpec, env, path) -> None:
+    """CheckpointError unless `env` has the agents, observations and actions `spec` was trained on."""
+    from iso_mj.experiment.runner import env_spec  # the runner owns how an env maps to a spec
+
+    got = env_spec(env)
+    if (got.n_agents, got.obs_dim, str(got.action_space)) != (spec.n_agents, spec.obs_dim, str(spec.action_space)):
+        raise CheckpointError(
+            f"checkpoint {path} was trained for n={spec.n_agents}, obs_dim={spec.obs_dim}, "
+            f"actions {spec.action_space}; this env has n={got.n_agents}, obs_dim={got.obs_dim}, "
+            f"actions {got.action_space}"
+        )
+
+
+def policy_from_payload(payload: dict[str, Any], explore: bool = False) -> CheckpointPolicy:
+    """The policy of a loaded checkpoint (its replay buffer, if any, left out)."""
+    state = dict(payload["learner_state"])
+    if "buffer" in state:
+        state["buffer"] = None
+    learner = learner_from_checkpoint({**payload, "learner_state": state})
+    return CheckpointPolicy(learner, EnvSpec.from_dict(payload["spec"]), explore=explore)
+
+
+def load_policy(path: str | os.PathLike, env=None, explore: bool = False) -> CheckpointPolicy:
+    """The greedy (or, with `explore`, sampled) policy of a run checkpoint; with `env`, check
+    that it fits that env."""
     payload = load_checkpoint(path)
-    spec = EnvSpec.from_dict(payload["spec"])
     if env is not None:
-        from iso_mj.experiment.runner import env_spec  # the runner owns how an env maps to a spec
-
-        got = env_spec(env)
-        if (got.n_agents, got.obs_dim, str(got.action_space)) != (spec.n_agents, spec.obs_dim, str(spec.action_space)):
-            raise CheckpointError(
-                f"checkpoint {path} was trained for n={spec.n_agents}, obs_dim={spec.obs_dim}, "
-                f"actions {spec.action_space}; this env has n={got.n_agents}, obs_dim={got.obs_dim}, "
-                f"actions {got.action_space}"
-            )
-    payload["learner_state"] = {**payload["learner_state"], "buffer": None}
-    return CheckpointPolicy(learner_from_checkpoint(payload), spec)
+        check_fits(EnvSpec.from_dict(payload["spec"]), env, path)
+    return policy_from_payload(payload, explore)

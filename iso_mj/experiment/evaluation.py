@@ -1,8 +1,7 @@
-"""Running a policy for whole episodes and summarising them (TSR, return, collisions)."""
+"""Running a policy for whole episodes (through iso_mj.rollout) and summarising them (TSR, return, collisions)."""
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -11,6 +10,8 @@ import numpy as np
 from iso_mj.envs.base import MujocoParallelEnv
 from iso_mj.envs.heuristics import Policy
 from iso_mj.experiment.metrics import average_cumulative_reward, task_success_rate
+from iso_mj.rollout import BatchPolicy, Subscriber, seed_episode
+from iso_mj.rollout import run_episodes as _run
 
 
 @dataclass
@@ -44,43 +45,55 @@ class EpisodeSummary:
 
 
 def reset_episode(env: MujocoParallelEnv, seed: int, episode: int) -> tuple[dict, dict]:
-    """reset(seed + episode) and seed each agent's action space from the same numbers, so
-    that episode k of a seeded run (random actions included) is the same wherever it runs."""
-    out = env.reset(seed=seed + episode)
-    for i, agent in enumerate(env.possible_agents):
-        env.action_space(agent).seed(seed + episode * 7919 + i)
-    return out
+    """The one seeding rule (iso_mj.rollout.seed_episode): reset(seed + episode) and each agent's
+    action space seeded from the same numbers, so that episode k of a seeded run (random
+    actions included) is the same wherever it runs."""
+    return seed_episode(env, seed, episode)
+
+
+class _Hooks(Subscriber):
+    def __init__(self, on_episode):
+        self.on_episode_cb = on_episode
+
+    def on_episode(self, rollout, world, record) -> None:
+        if self.on_episode_cb is not None:
+            self.on_episode_cb(record["episode"], record["stats"])
 
 
 def run_episodes(
-    env: MujocoParallelEnv,
-    policy: Policy,
+    env: MujocoParallelEnv | Callable[[int], MujocoParallelEnv],
+    policy: Policy | BatchPolicy,
     episodes: int,
     seed: int,
     on_step: Callable[[], None] | None = None,
     on_episode: Callable[[int, dict], None] | None = None,
+    *,
+    num_envs: int = 1,
+    threads: int = 1,
 ) -> EpisodeSummary:
-    """Run `episodes` episodes with seeds seed, seed + 1, ...; `seconds` counts env.step only."""
+    """Run episodes 0 .. `episodes` - 1 of `seed` (reset seeds seed, seed + 1, ...) through the
+    rollout layer and summarise them in episode order.
+
+    `env`: one env, or a factory ``index -> env`` for `num_envs` worlds in `threads` workers.
+    `policy`: a scripted ``policy(env) -> dict`` or a batch policy (a checkpoint's).
+    `on_step()` after each (batched) step; `on_episode(episode, episode_stats)` as each ends.
+    `seconds` counts the time inside env.step only (per worker, when threads > 1)."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if hasattr(env, "possible_agents") and num_envs > 1:
+        raise ValueError("run_episodes: num_envs > 1 needs an env factory (index -> env), not one env")
+    worlds = env
+    records, rollout = _run(worlds, policy, episodes, seed, num_envs=num_envs, threads=threads,
+                            subscribers=[_Hooks(on_episode)], on_step=on_step)
     summary = EpisodeSummary()
-    for episode in range(episodes):
-        reset_episode(env, seed, episode)
-        while env.agents:
-            actions = policy(env)
-            start = time.perf_counter()  # env time only: steps/s should not include the policy
-            env.step(actions)
-            summary.seconds += time.perf_counter() - start
-            summary.env_steps += 1
-            if on_step is not None:
-                on_step()
-        stats = dict(env.episode_stats)
-        summary.returns.append(stats.pop("return"))
-        summary.successes.append(stats.pop("success"))
+    for rec in records:
+        stats = dict(rec["stats"])
+        summary.returns.append(stats.pop("return", rec["return"]))
+        summary.successes.append(stats.pop("success", rec["success"]))
         stats.pop("failure", None)
-        summary.lengths.append(env.step_count)
+        summary.lengths.append(rec["length"])
         for key, value in stats.items():
             summary.events.setdefault(key, []).append(value)
-        if on_episode is not None:
-            on_episode(episode, env.episode_stats)
+    summary.env_steps = rollout.stats.steps
+    summary.seconds = rollout.stats.env_seconds / rollout.T
     return summary

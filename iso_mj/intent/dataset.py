@@ -80,66 +80,84 @@ class LabelledDataset:
 
 def collect_dataset(
     env: Any,
-    policy: Callable[[Any], dict],
+    policy: Callable[[Any], dict] | Any,
     episodes: int,
     seed: int,
     policy_name: str = "",
     on_episode: Callable[[int], None] | None = None,
+    *,
+    num_envs: int = 1,
+    threads: int = 1,
 ) -> LabelledDataset:
-    """Run `episodes` episodes (seeds seed, seed + 1, ...) and record every step."""
-    agents = list(env.possible_agents)
+    """Run `episodes` episodes (seeds seed, seed + 1, ..., the rollout layer's seeding rule)
+    and record every step, in episode order.
+
+    `env`: one env, or a factory ``index -> env`` for `num_envs` worlds in `threads` workers.
+    `policy`: a scripted ``policy(env) -> dict`` or a batch policy (a checkpoint's).
+    A robot's row is `alive` while it is in play at that instant (as the rollout's masks)."""
+    from iso_mj.rollout import Layout, Subscriber, run_episodes  # pure numpy, as this module
+
+    probe = env if hasattr(env, "possible_agents") else env(0)
+    layout = Layout.of(probe)
+    agents = list(layout.agents)
     n = len(agents)
-    obs_dim = env.observation_space(agents[0]).shape
-    act_shape = env.action_space(agents[0]).shape or ()
-    rows: dict[str, list] = {k: [] for k in ("obs", "state", "actions", "labels", "alive", "episode", "step", "positions")}
-    info_rows: dict[str, list] = {}
-    for ep in range(episodes):
-        # Seeded as iso_mj.experiment.evaluation.reset_episode (the intent layer does not import it).
-        obs, infos = env.reset(seed=seed + ep)
-        for i, agent in enumerate(agents):
-            env.action_space(agent).seed(seed + ep * 7919 + i)
-        t = 0
-        while env.agents:
-            alive = np.array([a in obs for a in agents])
-            o = np.zeros((n, *obs_dim), dtype=np.float32)
-            labels = np.full(n, -1, dtype=np.int64)
-            positions = np.zeros((n, 2), dtype=np.float32)
-            for i, agent in enumerate(agents):
-                if alive[i]:
-                    o[i] = obs[agent]
-                    labels[i] = int(infos[agent].get("intent", -1))
-                    positions[i] = np.asarray(infos[agent]["position"])[:2]
-            _append_infos(info_rows, infos, agents, alive, len(rows["step"]))
-            actions = policy(env)
-            a = np.zeros((n, *act_shape), dtype=np.asarray(next(iter(actions.values()))).dtype)
-            for i, agent in enumerate(agents):
-                if agent in actions:
-                    a[i] = actions[agent]
-            rows["obs"].append(o)
-            rows["state"].append(np.asarray(env.state(), dtype=np.float32))
-            rows["actions"].append(a)
-            rows["labels"].append(labels)
-            rows["alive"].append(alive)
-            rows["episode"].append(ep)
-            rows["step"].append(t)
-            rows["positions"].append(positions)
-            obs, _, _, _, infos = env.step(actions)
-            t += 1
-        if on_episode is not None:
-            on_episode(ep)
-    arrays = {k: np.asarray(v) for k, v in rows.items()}
+    obs_dim = probe.observation_space(agents[0]).shape
+    keys = ("obs", "state", "actions", "labels", "alive", "episode", "step", "positions")
+    done_rows: dict[int, dict[str, list]] = {}
+
+    class Record(Subscriber):
+        def __init__(self):
+            self.rows: dict[int, dict[str, list]] = {}
+            self.infos: dict[int, dict] = {}
+            self.t: dict[int, int] = {}
+
+        def on_reset(self, rollout, world, infos) -> None:
+            self.rows[world] = {k: [] for k in keys}
+            self.rows[world]["infos"] = {}
+            self.infos[world], self.t[world] = infos or {}, 0
+
+        def on_step(self, rollout, batch) -> None:
+            for k in np.flatnonzero(batch.active):
+                rows, infos, alive = self.rows[k], self.infos[k], batch.masks[k]
+                labels = np.full(n, -1, dtype=np.int64)
+                positions = np.zeros((n, 2), dtype=np.float32)
+                for i in np.flatnonzero(alive):
+                    info = infos.get(agents[i], {})
+                    labels[i] = int(info.get("intent", -1))
+                    positions[i] = np.asarray(info["position"])[:2]
+                _append_infos(rows["infos"], infos, agents, alive, len(rows["step"]))
+                for key, value in (("obs", batch.obs[k].reshape(n, *obs_dim)), ("state", batch.state[k]),
+                                   ("actions", batch.actions[k]), ("labels", labels), ("alive", alive.copy()),
+                                   ("episode", int(rollout.episode[k])), ("step", self.t[k]),
+                                   ("positions", positions)):
+                    rows[key].append(value)
+                self.t[k] += 1
+                self.infos[k] = batch.raw[k][1]
+
+        def on_episode(self, rollout, world, record) -> None:
+            done_rows[record["episode"]] = self.rows.pop(world)
+            if on_episode is not None:
+                on_episode(record["episode"])
+
+    run_episodes(env, policy, episodes, seed, num_envs=num_envs, threads=threads, subscribers=[Record()],
+                 keep_infos=True)
+    ordered = [done_rows[e] for e in sorted(done_rows)]
+    arrays = {k: np.asarray([x for rows in ordered for x in rows[k]]) for k in keys}
+    info_keys = [k for k in ordered[0]["infos"] if all(k in rows["infos"] and len(rows["infos"][k]) == len(rows["step"])
+                                                       for rows in ordered)]
+    infos = {k: np.asarray([x for rows in ordered for x in rows["infos"][k]]) for k in info_keys}
     meta = {
         "version": DATASET_VERSION,
-        "world": getattr(env, "world_name", type(env).__name__),
-        "env": getattr(env, "name", ""),
-        "intents": list(getattr(env, "intents", ())),
+        "world": getattr(probe, "world_name", type(probe).__name__),
+        "env": getattr(probe, "name", ""),
+        "intents": list(getattr(probe, "intents", ())),
         "n_agents": n,
         "obs_dim": int(np.prod(obs_dim)),
         "policy": policy_name,
         "seeds": [seed, seed + episodes - 1],
         "episodes": episodes,
     }
-    return LabelledDataset(**arrays, infos={k: np.asarray(v) for k, v in info_rows.items()}, meta=meta)
+    return LabelledDataset(**arrays, infos=infos, meta=meta)
 
 
 def _append_infos(info_rows: dict[str, list], infos: dict, agents: list[str], alive: np.ndarray, row: int) -> None:

@@ -139,11 +139,14 @@ class _Chunk:
                     next_obs[j], next_state[j], failed[j] = self.obs[j], self.state[j], True
             if rw is not None:
                 raw[j] = rw
+        env_seconds = sum(slot.env_seconds for slot in self.slots)
+        for slot in self.slots:
+            slot.env_seconds = 0.0
         # the next instant: zeros for agents out of play
         self.obs = next_obs * self.masks[..., None]
         self.state = next_state.copy()
         return (out_actions, rewards.astype(np.float32), terminated, truncated, done, next_obs, next_state,
-                self.obs, self.masks, self.labels, failed, records, raw)
+                self.obs, self.masks, self.labels, failed, records, raw, env_seconds)
 
 
 # --------------------------------------------------------------------------- worker processes
@@ -217,7 +220,8 @@ class _Remote:
 @dataclass
 class _Stats:
     steps: int = 0  # env steps (one step of one world each)
-    seconds: float = 0.0  # time inside step (the worlds, packing and transfers; not the policy)
+    seconds: float = 0.0  # wall time inside step (worlds, packing, transfers, scripted policies; not a batch policy)
+    env_seconds: float = 0.0  # time inside env.step, summed over worlds (and so over workers)
     episodes: int = 0
 
 
@@ -394,7 +398,7 @@ class Rollout:
         outs = self._map("step", [(a, active[lo:hi]) for a, (lo, hi) in zip(acts, self.bounds)])
         if len(outs) == 1:
             (out_actions, rewards, terminated, truncated, done, next_obs, next_state, obs_n, masks_n, labels_n,
-             failed, records, raw) = outs[0]
+             failed, records, raw, env_s) = outs[0]
             records = dict(records)
             raw_all = raw
         else:
@@ -405,10 +409,11 @@ class Rollout:
             for (a, _), o in zip(self.bounds, outs):
                 records.update({a + j: r for j, r in o[11].items()})
                 raw_all.update({a + j: r for j, r in o[12].items()})
+            env_s = sum(o[13] for o in outs)
         # copies: a chunk in this process keeps (and overwrites) its own arrays
         self.obs, self.masks, self.labels, self.state = obs_n.copy(), masks_n.copy(), labels_n.copy(), next_state.copy()
-        n_active = int(active.sum())
-        self.stats.steps += n_active
+        self.stats.steps += int(active.sum())
+        self.stats.env_seconds += env_s
         self.starts = np.zeros(self.K, bool)
         batch = StepBatch(obs, state, masks, labels, out_actions, rewards, terminated, truncated, done, next_obs,
                           next_state, masks & ~terminated, active, failed, records,

@@ -12,6 +12,7 @@ Pure numpy; the env is duck-typed (any PettingZoo ParallelEnv).
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -101,6 +102,7 @@ class WorldSlot:
         self._cache: tuple[tuple, np.ndarray] = ((), self._all[:0])
         self.ep_return = 0.0
         self.ep_len = 0
+        self.env_seconds = 0.0  # time inside env.step (not the policy, not the packing)
 
     # ------------------------------------------------------------------ packing
 
@@ -180,9 +182,11 @@ class WorldSlot:
         else:
             rows = self._rows(live)
             act = dict(zip(live, action_row if isinstance(rows, slice) else action_row[rows]))
+        t0 = time.perf_counter()
         try:
             ob, rew, term, trunc, infos = env.step(act)
         except Exception as error:
+            self.env_seconds += time.perf_counter() - t0
             if getattr(env, "physics_error", None) is not error:
                 raise
             # The physics failed (the env ended the episode, see envs/base.py): a cut with
@@ -194,6 +198,7 @@ class WorldSlot:
             self.ep_len += 1
             record = {**self.episode_record(), "physics_error": str(error)}
             return True, True, record, ({}, {}) if self.keep_infos else None
+        self.env_seconds += time.perf_counter() - t0
         infos = infos or {}
         self._pack_obs(ob, next_obs)
         rewards[:] = 0.0

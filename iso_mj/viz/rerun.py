@@ -797,41 +797,55 @@ LABELLERS: dict[str, Callable[[Any], Callable[[Any, Mapping], np.ndarray] | None
 def record_episodes(
     recorder: ReplayRecorder,
     env: Any,
-    policy: Callable[[Any], dict],
+    policy: Any,
     episodes: int,
     seed: int,
     *,
     intents: bool = True,
     on_episode: Callable[[int, dict], None] | None = None,
 ) -> list[dict]:
-    """Run `episodes` episodes (seeds seed, seed + 1, ..., as `run_episodes`) into `recorder`.
+    """Run `episodes` episodes (seeds seed, seed + 1, ..., as `run_episodes`) into `recorder`,
+    through the rollout layer (one world, here, since the recorder reads the env itself).
 
+    `policy`: a scripted ``policy(env) -> dict`` or a batch policy (a trained checkpoint).
     With `intents`, each step's true intent labels go in too (the env's infos, or the world's
-    online labeller from LABELLERS), and the predicted distributions of a policy that keeps
-    them in `last_intent_probs` (a trained checkpoint). Returns each episode's `env.episode_stats`.
+    online labeller from LABELLERS), and the predicted distributions of a policy that has them
+    (a checkpoint's `intent_probs`, or a scripted policy's `last_intent_probs`). Returns each
+    episode's `env.episode_stats`.
     """
+    from iso_mj.rollout import Subscriber, is_batch_policy, run_episodes
+
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     make_labeller = LABELLERS.get(getattr(env, "world_name", ""))
     labeller = make_labeller(env) if (intents and make_labeller) else None
-    out = []
-    for episode in range(episodes):
-        _, infos = reset_episode(env, seed, episode)
-        recorder.on_reset(env, infos)
-        while env.agents:
-            actions = policy(env)
-            _, rewards, _, _, infos = env.step(actions)
+    batch = is_batch_policy(policy)
+    out: list[dict] = []
+
+    class Recording(Subscriber):
+        def on_reset(self, rollout, world, infos) -> None:
+            recorder.on_reset(env, infos)
+
+        def on_step(self, rollout, step) -> None:
+            rewards, infos = step.raw[0]
             extras = {}
             if intents and recorder.intent_names:
                 extras["intent_true"] = true_intents(env, infos, labeller)
-                # A trained learner's policy keeps its latest intention distributions (n, C).
-                extras["intent_probs"] = getattr(policy, "last_intent_probs", None)
+                probs = getattr(policy, "intent_probs", None) if batch else getattr(policy, "last_intent_probs", None)
+                extras["intent_probs"] = probs[0] if (batch and probs is not None) else probs
             recorder.on_step(env, rewards, infos, extras)
-        out.append(dict(env.episode_stats))
-        if on_episode is not None:
-            on_episode(episode, env.episode_stats)
+
+        def on_episode(self, rollout, world, record) -> None:
+            out.append(dict(record["stats"]))
+            if on_episode is not None:
+                on_episode(record["episode"], record["stats"])
+
+    run_episodes(env, policy, episodes, seed, subscribers=[Recording()], keep_infos=True)
     recorder.flush()
     return out
+
+
+VIEWER_BIND = "127.0.0.1"  # the viewer's gRPC server listens on this machine only
 
 
 def viewer_command(path: str | os.PathLike) -> list[str] | None:
