@@ -134,7 +134,7 @@ class DefenseConfig(WorldConfig):
 
 
 class CollectionConfig(WorldConfig):
-    """collection_v0: wheeled robots grip resources and bring them to a depot."""
+    """collection_v1: wheeled robots grip resources and bring them to a depot."""
 
     n_agents: int = Field(6, ge=1, le=64, description="Number of robots (the paper uses 6, 8, 10, 12).")
     max_steps: int = Field(600, ge=1, le=100_000, description="Env steps before truncation.")
@@ -144,7 +144,7 @@ class CollectionConfig(WorldConfig):
     light_radius: float = Field(0.2, gt=0.05, le=1.0, description="Radius of a light resource cylinder (m).")
     light_mass: float = Field(1.0, ge=0.01, le=1000.0, description="Mass of a light resource (kg); in [0.01, 1000], within ~500x of a robot's 4.5 kg, so that MuJoCo's contact solver stays well conditioned.")
     heavy_radius: float = Field(0.5, gt=0.05, le=2.0, description="Radius of a heavy resource cylinder (m); wide enough for two robots side by side.")
-    heavy_mass: float = Field(6.5, ge=0.01, le=1000.0, description="Mass of a heavy resource (kg): with its friction (32 N at 6.5 kg), more than one robot's wheels can push (30 N), less than two. In [0.01, 1000], as light_mass.")
+    heavy_mass: float = Field(8.5, ge=0.01, le=1000.0, description="Mass of a heavy resource (kg): its static friction (0.5 x 8.5 kg x g = 42 N) is 1.4 x what one robot's wheels push at stall (30 N) and 1/1.4 of two robots' (60 N). In [0.01, 1000], as light_mass.")
     resource_friction: float = Field(0.5, gt=0.0, le=2.0, description="Sliding friction of resources on the floor (their geoms take priority over the floor's).")
     depot_position: tuple[float, float] = Field((0.0, 0.0), description="Centre of the depot disc (m); the whole disc must lie inside the arena.")
     depot_radius: float = Field(2.0, gt=0.1, le=10.0, description="A resource whose centre is inside this disc is delivered (m).")

@@ -1,4 +1,4 @@
-# collection_v0 defaults (paper Table 4: 15 x 15 m, depot, 10 resources, n in {6, 8, 10, 12}).
+# collection_v1 defaults (paper Table 4: 15 x 15 m, depot, 10 resources, n in {6, 8, 10, 12}).
 # Every key is a field of iso_mj.config.CollectionConfig; make_env overrides win.
 n_agents: 6
 seed: 0
@@ -11,7 +11,7 @@ n_heavy: 3
 light_radius: 0.2
 light_mass: 1.0
 heavy_radius: 0.5
-heavy_mass: 6.5
+heavy_mass: 8.5
 resource_friction: 0.5
 depot_position: [0.0, 0.0]
 depot_radius: 2.0

@@ -1,4 +1,4 @@
-"""collection_v0: PettingZoo conformance, names, grip/carry physics, heavy resources,
+"""collection_v1: PettingZoo conformance, names, grip/carry physics, heavy resources,
 delivery reward, determinism, bad input, and the heuristic."""
 
 import mujoco
@@ -15,7 +15,7 @@ FAR = np.array([[-6.0 + 1.3 * (r % 5), 5.0 + 1.3 * (r // 5)] for r in range(10)]
 
 def test_make_env_spaces_and_intents():
     env = make_env("collection", n_agents=6, seed=0)
-    assert env.name == "collection_v0" and env.frame_skip == 10
+    assert env.name == "collection_v1" and env.frame_skip == 10
     assert env.possible_agents == [f"robot_{i}" for i in range(6)]
     assert env.intents == ("Collect", "Transport", "Cooperate", "Explore")
     assert env.action_space("robot_0").n == 6
@@ -100,7 +100,44 @@ def _push_heavy(pushers: int) -> float:
 
 def test_one_robot_moves_a_heavy_resource_much_less_than_two():
     alone, together = _push_heavy(1), _push_heavy(2)
-    assert together > 0.6 and alone < 0.1 * together, (alone, together)
+    assert together > 0.6 and alone < 0.05 * together, (alone, together)
+
+
+def test_heavy_load_has_a_force_margin_either_way():
+    """The physics behind the distances: a heavy resource's static friction lies well
+    above one robot's stall force and well below two robots', and the wheels' floor
+    traction exceeds the motors' stall force (so the motors, not slip, set it)."""
+    env = make_env("collection", n_agents=2)
+    env.reset(seed=0)
+    env.set_layout([[3.0, -3.0], [-3.0, -3.0]], [0.0, 0.0], FAR)
+    for _ in range(5):
+        env.step({"robot_0": STOP, "robot_1": STOP})
+    m, d = env.model, env.data
+    g = -m.opt.gravity[2]
+    wheel = m.geom("robot_0/wheel_left")
+    stall = 2 * env.config.drive_torque / wheel.size[0]  # both wheels at full torque (gear 1)
+    body = m.body("resource_0")
+    assert env.heavy[0]
+    foot = m.geom("resource_0_foot_0")
+    assert foot.priority[0] > 0  # the feet's friction is the one used against the floor
+    friction = foot.friction[0] * body.subtreemass[0] * g
+    assert 1.3 * stall < friction < 2 * stall / 1.3, (stall, friction)
+    floor = m.geom("floor").id
+    wheels = {m.geom(f"robot_0/wheel_{side}").id for side in ("left", "right")}
+    feet = {m.geom(f"resource_0_foot_{k}").id for k in range(4)}
+    load, touching, force = 0.0, set(), np.zeros(6)
+    for c in range(d.ncon):
+        pair = {int(d.contact[c].geom1), int(d.contact[c].geom2)}
+        if floor not in pair:
+            continue
+        other = (pair - {floor}).pop()
+        mujoco.mj_contactForce(m, d, c, force)
+        if other in wheels:
+            load += force[0]
+        if m.geom_bodyid[other] == body.id:
+            touching.add(other)
+    assert touching == feet  # the resource stands on its four feet, its cylinder clear of the floor
+    assert wheel.friction[0] * load > 1.3 * stall, (wheel.friction[0] * load, stall)
 
 
 def test_delivery_pays_five_to_the_gripper_and_parks_the_resource():

@@ -1,15 +1,15 @@
-"""collection_v0: wheeled robots grip resources and bring them to a depot.
+"""collection_v1: wheeled robots grip resources and bring them to a depot.
 
 | | |
 |---|---|
-| Id | `collection_v0` (`make_env("collection", ...)`) |
+| Id | `collection_v1` (`make_env("collection", ...)`); v1 (from v0): resources stand on sphere feet, the hitch slides vertically, heavy resources 8.5 kg (a force margin either way) |
 | Agents | `robot_0` ... `robot_{n-1}`, n >= 1 (the paper uses 6, 8, 10, 12) |
 | Arena | `arena_size` square (15 m), four walls, a depot disc (`depot_radius` 2 m, visual mocap marker `depot_0`) at `depot_position` |
 | Robots | `agents/diff_drive.xml`: 4.5 kg box chassis on a free joint, two motor-driven wheels (r = 0.08 m) with floor friction, two frictionless casters, a front `gripper` pad; top speed about 1.5 m/s |
-| Resources | `n_resources` (10) free cylinders `resource_<r>` on the floor, placed at random each reset; the first `n_heavy` (3) are heavy: `heavy_radius` 0.5 m, `heavy_mass` 6.5 kg, the others `light_radius` 0.2 m, `light_mass` 1 kg; sliding friction `resource_friction` (0.5) |
+| Resources | `n_resources` (10) free cylinders `resource_<r>` placed at random each reset; the first `n_heavy` (3) are heavy: `heavy_radius` 0.5 m, `heavy_mass` 8.5 kg, the others `light_radius` 0.2 m, `light_mass` 1 kg. Each stands on four sphere feet (`resource_<r>_foot_<k>`, radius 2 cm, at 0.7 of its radius), the only geoms that touch the floor, with sliding friction `resource_friction` (0.5); the cylinder clears the floor by 5 mm (a sphere-plane contact is one stable point, where a cylinder on a plane rocks between one and three contacts under a push and slips in the gaps) |
 | Actions | `Discrete(6)`: 0 stop, 1 forward, 2 backward (both wheels at `drive_torque`), 3 turn left, 4 turn right (wheels at -/+ `turn_torque`), 5 grip/release toggle (wheels idle) |
-| Gripping | one `connect` equality `grip_<i>_<r>` per (robot, resource) pair, inactive in the MJCF: a ball-joint hitch at the robot's axle midpoint (`HITCH`, the point its chassis pitches and turns about). Grip (action 5 while not gripping) switches on the hitch of a resource that the robot's `gripper` pad touches (a MuJoCo contact; the pad has a 3 cm detection margin that exerts no force), anchored at the resource point that lies at the hitch with both at rest on the floor where they are (the robot's position and yaw with the rest height and tilt measured once from the physics at build, the resource upright); while gripping, the pad folds away (collides with nothing) and the robot turns freely under the hitch, the resource trailing (or, pushed, leading) at a fixed distance; action 5 while gripping switches the hitch off and the pad back on |
-| Heavy | one robot's wheels (at most 2 x 1.2 N m / 0.08 m = 30 N at stall) cannot overcome a heavy resource's floor friction (0.5 x 6.5 kg x g = 32 N): alone it creeps it by centimetres; two robots hitched to it (60 N) tow it at about 0.2-0.25 m/s, each steering itself by turning under its hitch (tests/test_collection.py checks the first two) |
+| Gripping | one `connect` equality `grip_<i>_<r>` per (robot, resource) pair, inactive in the MJCF: a ball-joint hitch at the robot's axle midpoint (`HITCH`, the point its chassis pitches and turns about), on a `robot_<i>/hitch` body that slides vertically on a soft spring (50 N/m, +-3 cm), so the hitch pulls and steers but neither lifts the load nor unloads the wheels (a rigid vertical link between robots and a resource, each on its own floor contacts, makes them chatter and the wheels slip). Grip (action 5 while not gripping) switches on the hitch of a resource that the robot's `gripper` pad touches (a MuJoCo contact; the pad has a 3 cm detection margin that exerts no force), anchored at the resource point that lies at the hitch with both at rest on the floor where they are (the robot's position and yaw with the rest height and tilt measured once from the physics at build, the hitch slide at rest, the resource upright); while gripping, the pad folds away (collides with nothing) and the robot turns freely under the hitch, the resource trailing (or, pushed, leading) at a fixed distance; action 5 while gripping switches the hitch off and the pad back on |
+| Heavy | the load is sized by forces, with a margin either way: one robot's wheels stall at 2 x `drive_torque` / 0.08 m = 30 N (their floor traction, 1.2 x about 44 N, is higher, so the motors are the limit), a heavy resource's static friction is `resource_friction` x `heavy_mass` x g = 42 N (1.4 x one robot), two robots stall at 60 N (1.4 x the friction). Alone a robot creeps it by millimetres (MuJoCo's soft friction); two robots hitched to it tow it at about 0.25 m/s, each steering itself by turning under its hitch (tests/test_collection.py checks the margins and the distances) |
 | Physics | timestep 0.01 s, `frame_skip` 10, so one env step is 0.1 s |
 | Observation | `Box(-2, 2, (11 + 5K + 4M,))`, float32, clipped, in blocks: own position / (size/2) (2), heading cos, sin (2), velocity / 1.5 m/s (2), yaw rate / 3 rad/s (1), gripping flag (1), gripped resource is heavy (1), depot position relative to the robot in the robot frame / size (2); for the K = `n_resources_observed` nearest undelivered resources, nearest first: relative positions in the robot frame / size (2K), heavy flags (K), robots other than this one gripping it / 2 (K), present flags (K); for the M = `n_neighbours` nearest robots: relative positions in the robot frame / size (2M), their gripping flags (M), present flags (M). Missing entries are zeros. |
 | State | `Box(-2, 2, (7n + 5R + 2,))`: robot positions / (size/2) (2n), heading cos, sin (2n), velocities / 1.5 (2n), gripping flags (n); resource positions / (size/2) (2R), heavy flags (R), delivered flags (R), number of robots gripping it / 2 (R); depot position / (size/2) (2) |
@@ -55,8 +55,14 @@ CHASSIS_OFFSET = np.array([0.0, 0.0, 0.1])  # `body` inside the free attachment 
 HITCH = np.array([0.0, 0.0, -0.02])  # the grip's ball joint in the chassis frame: the axle midpoint
 GRIP_MARGIN = 0.03  # the gripper pad reports contacts this far out, without force
 RESOURCE_HALF_HEIGHT = 0.15
+FOOT_RADIUS = 0.02  # the spheres a resource stands on (the floor touches only these)
+FOOT_LIFT = 0.005  # the cylinder's bottom clears the floor by this much at rest
+FOOT_AT = 0.7  # feet sit at this fraction of the resource radius, four of them
+RESOURCE_REST_Z = RESOURCE_HALF_HEIGHT + FOOT_LIFT  # body centre height at rest
 OBS_CLIP = 2.0
-QPOS_PER_ROBOT, QVEL_PER_ROBOT = 9, 8  # free joint + two wheel hinges
+QPOS_PER_ROBOT, QVEL_PER_ROBOT = 10, 9  # free joint + two wheel hinges + the hitch slide
+HITCH_SPRING = 50.0  # N/m: the hitch slide's spring (a soft vertical coupling)
+HITCH_TRAVEL = 0.03  # m: the hitch slide's range either side of rest
 QPOS_PER_RESOURCE, QVEL_PER_RESOURCE = 7, 6
 
 
@@ -110,7 +116,7 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
     """See the module docstring for the spec."""
 
     world_name = "collection"
-    version = 0
+    version = 1
     intents = COLLECTION_INTENTS  # ("Collect", "Transport", "Cooperate", "Explore")
 
     # ------------------------------------------------------------------ build
@@ -123,13 +129,22 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         self.heavy = np.arange(R) < cfg.n_heavy
         self.resource_radii = np.where(self.heavy, cfg.heavy_radius, cfg.light_radius)
         masses = np.where(self.heavy, cfg.heavy_mass, cfg.light_mass)
-        robot_bodies = [arena.find("body", f"{name}/body") for name in names]
+        robot_bodies = []
+        for name in names:
+            chassis = arena.find("body", f"{name}/body")
+            hitch = chassis.add("body", name="hitch", pos=HITCH.tolist())
+            hitch.add(
+                "joint", name="hitch", type="slide", axis=[0, 0, 1], stiffness=HITCH_SPRING, damping=1.0,
+                limited="true", range=[-HITCH_TRAVEL, HITCH_TRAVEL],
+            )
+            hitch.add("inertial", pos=[0, 0, 0], mass=0.02, diaginertia=[1e-5, 1e-5, 1e-5])
+            robot_bodies.append(hitch)
         for name in names:
             pad = arena.find("geom", f"{name}/gripper")
             pad.margin, pad.gap = GRIP_MARGIN, GRIP_MARGIN  # detect early, push only on touch
         resource_bodies = []
         for r in range(R):
-            body = arena.worldbody.add("body", name=f"resource_{r}", pos=[0.0, 0.0, RESOURCE_HALF_HEIGHT])
+            body = arena.worldbody.add("body", name=f"resource_{r}", pos=[0.0, 0.0, RESOURCE_REST_Z])
             body.add("freejoint", name=f"resource_{r}")
             # Contact bits 4 (floor, wheels) and 1 (robots, walls, each other); priority so
             # the resource's friction, not the floor's, sets the sliding resistance.
@@ -139,12 +154,20 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
                 friction=[cfg.resource_friction, 0.005, 0.0001], contype=5, conaffinity=5, priority=1,
                 rgba=[0.85, 0.2, 0.2, 1.0] if self.heavy[r] else [0.95, 0.8, 0.2, 1.0],
             )
+            foot_r = FOOT_AT * self.resource_radii[r]
+            for k, angle in enumerate(np.arange(4) * np.pi / 2 + np.pi / 4):
+                body.add(
+                    "geom", name=f"resource_{r}_foot_{k}", type="sphere", size=[FOOT_RADIUS], mass=0.0,
+                    pos=[foot_r * np.cos(angle), foot_r * np.sin(angle), FOOT_RADIUS - RESOURCE_REST_Z],
+                    friction=[cfg.resource_friction, 0.005, 0.0001], contype=4, conaffinity=4, priority=1,
+                    rgba=[0.3, 0.3, 0.3, 1.0],
+                )
             resource_bodies.append(body)
         for i, robot_body in enumerate(robot_bodies):
             for r, resource_body in enumerate(resource_bodies):
                 arena.equality.add(
                     "connect", name=f"grip_{i}_{r}", body1=robot_body, body2=resource_body,
-                    anchor=HITCH.tolist(), active="false", solref=[0.02, 1.0],
+                    anchor=[0.0, 0.0, 0.0], active="false", solref=[0.02, 1.0],
                 )
         add_mocap_markers(
             arena, "depot", [cfg.depot_radius], height=0.02, rgba=(0.2, 0.8, 0.3, 0.4), collides=False
@@ -257,7 +280,7 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         res = data.qpos[self._res_q].reshape(R, QPOS_PER_RESOURCE)
         res[:] = 0.0
         res[:, 0:2] = resources
-        res[:, 2] = RESOURCE_HALF_HEIGHT
+        res[:, 2] = RESOURCE_REST_Z
         res[:, 3] = 1.0
         data.eq_active[:] = 0
         self._set_pads(np.arange(n), gripping=False)
@@ -326,12 +349,12 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         res_yaw = 2.0 * np.arctan2(z, w)  # an upright resource: its yaw only
         local = np.empty(3)
         mujoco.mju_rotVecQuat(
-            local, point - (res[0], res[1], RESOURCE_HALF_HEIGHT),
+            local, point - (res[0], res[1], RESOURCE_REST_Z),
             np.array([np.cos(res_yaw / 2), 0.0, 0.0, -np.sin(res_yaw / 2)]),
         )
         eq = self._eq_ids[i, r]
         # Connect data: the anchor in body1's frame (3), the same point in body2's frame (3).
-        self.model.eq_data[eq, 0:3] = HITCH
+        self.model.eq_data[eq, 0:3] = 0.0  # the hitch body's origin
         self.model.eq_data[eq, 3:6] = local
         self.data.eq_active[eq] = 1
         self.grip[i] = r
@@ -409,7 +432,7 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         self.delivered[arrived] = True
         events["delivered"] = float(len(arrived))
         res_q = data.qpos[self._res_q].reshape(-1, QPOS_PER_RESOURCE)
-        res_q[arrived] = [0.0, 0.0, RESOURCE_HALF_HEIGHT, 1.0, 0.0, 0.0, 0.0]
+        res_q[arrived] = [0.0, 0.0, RESOURCE_REST_Z, 1.0, 0.0, 0.0, 0.0]
         res_q[arrived, 0:2] = self._storage[arrived]
         data.qvel[self._res_v].reshape(-1, QVEL_PER_RESOURCE)[arrived] = 0.0
         self._refresh()

@@ -146,6 +146,8 @@ class _CollectionPlan:
         self.still = np.zeros(n, dtype=np.int64)  # steps of trying to drive since then
         self.escape = np.zeros(n, dtype=np.int64)  # steps of backing off left
         self.escape_dir = np.ones(n)  # the drive direction that got stuck (+1 / -1)
+        self.heading_anchor = np.zeros(n)  # heading when a robot last turned by 0.2 rad
+        self.turn_still = np.zeros(n, dtype=np.int64)  # steps of trying to turn since then
         self.tow_best: dict[int, float] = {}  # heavy resource -> its best depot distance while towed
         self.tow_still: dict[int, int] = {}  # heavy resource -> steps towed since it last got 0.3 m closer
 
@@ -229,7 +231,7 @@ def _avoiding(env, plan: _CollectionPlan, targets: np.ndarray, ignore_claim: np.
 
 
 def collection_heuristic(env: MujocoParallelEnv) -> dict:
-    """Collect-and-deliver for collection_v0.
+    """Collect-and-deliver for collection_v1.
 
     Robots claim the nearest unclaimed resource (light ones alone, heavy ones in pairs).
     A light resource: drive at it, grip when the pad touches, then tow it tail first to
@@ -347,8 +349,10 @@ def collection_heuristic(env: MujocoParallelEnv) -> dict:
 
 
 def _unstick(env, plan: _CollectionPlan, actions: np.ndarray) -> None:
-    """Stuck detector: a robot driving (not turning, not towing a heavy resource) that has not got
-    0.3 m from where it was `patience` steps ago backs off the other way and turns a little."""
+    """Stuck detector: a robot driving (not towing a heavy resource) that has not got 0.3 m
+    from where it was `patience` steps ago, or turning in place (two robots side by side
+    can jam each other's turn) that has not turned 0.2 rad in 20 steps, backs off the
+    other way and turns a little."""
     from iso_mj.envs.collection import BACKWARD, FORWARD, LEFT, RIGHT
 
     grip = env.grip
@@ -359,10 +363,16 @@ def _unstick(env, plan: _CollectionPlan, actions: np.ndarray) -> None:
     reset = moved | idle
     plan.anchor[reset] = env.positions[reset]
     plan.still = np.where(reset, 0, plan.still + driving)
+    turning = ((actions == LEFT) | (actions == RIGHT)) & (grip < 0) & (plan.escape == 0)
+    turned = np.abs(_wrap(env.headings - plan.heading_anchor)) > 0.2
+    plan.heading_anchor = np.where(turned | ~turning, env.headings, plan.heading_anchor)
+    plan.turn_still = np.where(turned | ~turning, 0, plan.turn_still + 1)
     patience = np.where(grip >= 0, 40, 25)
-    stuck = (plan.still > patience) & (plan.escape == 0)
+    jammed = plan.turn_still > 20
+    plan.turn_still[jammed] = 0
+    stuck = ((plan.still > patience) | jammed) & (plan.escape == 0)
     plan.escape[stuck] = 10
-    plan.escape_dir[stuck] = np.where(actions[stuck] == FORWARD, 1.0, -1.0)
+    plan.escape_dir[stuck] = np.where(actions[stuck] == BACKWARD, -1.0, 1.0)  # a jammed turn backs off
     plan.still[stuck] = 0
     escaping = plan.escape > 0
     back = np.where(plan.escape_dir > 0, BACKWARD, FORWARD)
