@@ -235,3 +235,131 @@ def test_cli_train_and_bad_config_exit_2(tmp_path):
     assert bad.exit_code == 2 and "batchsize" in bad.output
     bad = cli.invoke(app, args + ["--ablate", "everything"])
     assert bad.exit_code == 2 and "ablate" in bad.output
+
+
+# --------------------------------------------------------------------------- the rollout layer, evaluation
+
+
+def test_evaluation_runs_greedy_and_sampled_and_reports_both(tmp_path):
+    runner = Runner(nav, ALGO, {"steps": 40, "num_envs": 1, "eval_every": 40, "eval_episodes": 2}, TINY, out=tmp_path)
+    seen = []
+    act = runner.learner.act
+
+    def spy(obs, masks, explore, carry=None):
+        seen.append(explore)
+        return act(obs, masks, explore, carry)
+
+    runner.learner.act = spy
+    before = len(seen)
+    ev = runner.evaluate()
+    assert {False, True} <= set(seen[before:])  # greedy and sampled actions both taken
+    for key in ("tsr", "acr", "intent_accuracy", "mean_length"):
+        assert key in ev and f"{key}_sampled" in ev
+    s = runner.run()
+    line = json.loads((tmp_path / "metrics.jsonl").read_text().splitlines()[-1])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for key in ("tsr", "acr", "tsr_sampled", "acr_sampled"):
+        assert key in line and key in summary and summary[key] == s[key]
+    assert line["acr"] is not None and line["acr_sampled"] is not None
+
+
+def test_sampled_evaluation_leaves_training_unchanged(tmp_path):
+    """The sampled pass runs on a forked torch generator: training draws are what they were."""
+    run = {"steps": 40, "num_envs": 1, "eval_every": 40, "eval_episodes": 2}
+    import torch
+
+    runner = Runner(nav, ALGO, run, TINY)
+    state = torch.get_rng_state()
+    runner.evaluate()
+    assert torch.equal(torch.get_rng_state(), state)
+    runner.close()
+
+
+def test_threads_give_the_same_run_as_one_process(tmp_path):
+    run = {"steps": 80, "seed": 3, "num_envs": 2, "eval_every": 40, "eval_episodes": 2}
+    one = train(nav, ALGO, run, TINY, out=tmp_path / "one")
+    two = train(nav, ALGO, {**run, "threads": 2}, TINY, out=tmp_path / "two")
+    drop = ("env_steps_per_s", "checkpoint")
+    assert {k: v for k, v in one.items() if k not in drop} == {k: v for k, v in two.items() if k not in drop}
+    assert curve(tmp_path / "one") == curve(tmp_path / "two")
+
+
+def test_every_episode_loop_goes_through_the_rollout_layer(tmp_path, monkeypatch):
+    import inspect
+
+    import iso_mj.experiment.runner as runner_module
+    import iso_mj.intent.dataset as dataset_module
+    from iso_mj.envs.heuristics import navigation_heuristic
+    from iso_mj.experiment.checkpoints import CheckpointPolicy
+    from iso_mj.intent.dataset import collect_dataset
+    from iso_mj.rollout import engine
+
+    calls = {"n": 0}
+    step = engine.Rollout.step
+
+    def counting(self, actions=None):
+        calls["n"] += 1
+        return step(self, actions)
+
+    monkeypatch.setattr(engine.Rollout, "step", counting)
+
+    def through_rollout(fn):
+        calls["n"] = 0
+        fn()
+        return calls["n"] > 0
+
+    assert through_rollout(lambda: train(nav, "random", {"steps": 20, "num_envs": 1, "eval_every": 20, "eval_episodes": 1}))
+    assert through_rollout(lambda: run_episodes(nav(0), navigation_heuristic, 1, seed=0))
+    assert through_rollout(lambda: collect_dataset(nav(0), navigation_heuristic, 1, seed=0))
+
+    def record():
+        monkeypatch.setenv("RERUN", "on")
+        from iso_mj.viz.rerun import ReplayRecorder, record_episodes
+
+        env = nav(0)
+        with ReplayRecorder(tmp_path / "r.rrd", env) as rec:
+            record_episodes(rec, env, navigation_heuristic, 1, seed=0)
+
+    assert through_rollout(record)
+
+    def cli_env():
+        from typer.testing import CliRunner
+
+        from iso_mj.cli import app
+
+        assert CliRunner().invoke(app, ["env", "navigation", "-n", "2", "-e", "1"]).exit_code == 0
+
+    assert through_rollout(cli_env)
+    # the copies are gone: no per-loop slots, no private observations, no hand-copied seeding
+    assert not hasattr(runner_module, "_Slots")
+    assert "_observations" not in inspect.getsource(CheckpointPolicy)
+    assert "7919" not in inspect.getsource(dataset_module) and ".seed(" not in inspect.getsource(dataset_module)
+
+
+def test_eval_noise_writes_a_table_a_json_file_and_a_png(tmp_path):
+    from typer.testing import CliRunner
+
+    from iso_mj.cli import app
+    from iso_mj.experiment.evaluation import noise_sweep
+
+    train(nav, ALGO, {"steps": 40, "num_envs": 1, "eval_every": 40, "eval_episodes": 1}, TINY, out=tmp_path / "run",
+          meta={"world": "navigation", "n_agents": 3, "env": {"max_steps": 25}})
+    ck = tmp_path / "run" / "checkpoint.pt"
+    res = CliRunner().invoke(app, ["eval", "--checkpoint", str(ck), "--noise", "0,0.3", "--episodes", "2",
+                                   "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    assert "TSR sampled" in res.output and "0.3" in res.output
+    report = json.loads((tmp_path / "noise.json").read_text())
+    assert [r["sigma"] for r in report["rows"]] == [0.0, 0.3]
+    for r in report["rows"]:
+        assert {"tsr", "tsr_sampled", "acr", "acr_sampled"} <= set(r)
+    assert report["env"] == {"max_steps": 25} and report["paper_claim"]["sigma"] == 0.1
+    clean, noisy = report["rows"]
+    assert (clean["acr"], clean["acr_sampled"]) != (noisy["acr"], noisy["acr_sampled"])  # the noise is applied
+    assert (tmp_path / "noise.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # atomic writes leave no temporaries
+    # greedy figures do not depend on the number of worlds or workers
+    batched = noise_sweep(str(ck), [0.0, 0.3], 2, num_envs=2, threads=2)
+    assert [r["acr"] for r in batched["rows"]] == [r["acr"] for r in report["rows"]]
+    bad = CliRunner().invoke(app, ["eval", "--checkpoint", str(ck), "--noise", "0,x"])
+    assert bad.exit_code == 2 and "--noise" in bad.output

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -97,3 +97,120 @@ def run_episodes(
     summary.env_steps = rollout.stats.steps
     summary.seconds = rollout.stats.env_seconds / rollout.T
     return summary
+
+
+# --------------------------------------------------------------------------- checkpoints under noise
+
+PAPER_NOISE_CLAIM = {"sigma": 0.1, "tsr_drop_percent": 3.2}  # the paper: sigma = 0.1 costs 3.2% TSR
+
+
+def checkpoint_world(payload: dict, world: str | None = None, n_agents: int | None = None,
+                     overrides: dict | None = None) -> tuple[str, int, dict, dict]:
+    """(world, n, env config, action adapter record) a checkpoint was trained on (its run's
+    meta), with what the caller overrides on top."""
+    meta = (payload.get("resolved_config") or {}).get("meta") or {}
+    world = world or meta.get("world")
+    if not world:
+        raise ValueError("the checkpoint does not name its world (an older run?): pass --scenario")
+    n = n_agents or meta.get("n_agents") or payload["spec"]["n_agents"]
+    return world, int(n), {**(meta.get("env") or {}), **(overrides or {})}, meta.get("action_adapter") or {}
+
+
+def noise_sweep(
+    checkpoint: str,
+    sigmas: list[float],
+    episodes: int,
+    seed: int = 0,
+    *,
+    num_envs: int = 1,
+    threads: int = 1,
+    world: str | None = None,
+    n_agents: int | None = None,
+    overrides: dict | None = None,
+    on_episode: Callable[[], None] | None = None,
+) -> dict:
+    """TSR and ACR of a run checkpoint, greedy and sampled, with `ObservationNoise(sigma)` on
+    the observations (the state is left clean), for each sigma: episodes 0 .. E - 1 of `seed`,
+    the same episodes (and the same noise draws) for every sigma.  Greedy figures do not depend
+    on `num_envs`; sampled ones draw from a torch generator seeded with `seed`, batched over
+    the worlds, so they do."""
+    import torch
+
+    from iso_mj.envs import make_env
+    from iso_mj.envs.wrappers import DiscretiseActions, ObservationNoise
+    from iso_mj.experiment.checkpoints import EnvSpec, check_fits, load_checkpoint, policy_from_payload
+
+    if not sigmas:
+        raise ValueError("noise sweep: give at least one sigma, e.g. --noise 0,0.1")
+    if any(not (s >= 0.0) for s in sigmas):
+        raise ValueError(f"noise sweep: every sigma must be >= 0, got {sigmas}")
+    payload = load_checkpoint(checkpoint)
+    name, n, env_cfg, adapter = checkpoint_world(payload, world, n_agents, overrides)
+
+    def factory_for(sigma: float):
+        def make(i: int):
+            env = make_env(name, n_agents=n, **env_cfg)
+            if adapter.get("wrapper") == "DiscretiseActions":
+                env = DiscretiseActions(env, int(adapter["k"]))
+            return ObservationNoise(env, sigma, seed=seed) if sigma > 0 else env
+        return make
+
+    check_fits(EnvSpec.from_dict(payload["spec"]), factory_for(0.0)(0), checkpoint)
+    rows = []
+    for sigma in sigmas:
+        row: dict[str, Any] = {"sigma": float(sigma), "episodes": episodes}
+        for explore, suffix in ((False, ""), (True, "_sampled")):
+            policy = policy_from_payload(payload, explore=explore)
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(seed)
+                s = run_episodes(factory_for(sigma), policy, episodes, seed, num_envs=num_envs, threads=threads,
+                                 on_episode=(lambda i, st: on_episode()) if on_episode else None)
+            row[f"tsr{suffix}"], row[f"acr{suffix}"] = s.tsr, s.mean_return
+        rows.append(row)
+    clean = next((r for r in rows if r["sigma"] == 0.0), None)
+    for r in rows:
+        for suffix in ("", "_sampled"):
+            base, tsr = (clean or {}).get(f"tsr{suffix}"), r[f"tsr{suffix}"]
+            r[f"tsr_drop{suffix}"] = None if base is None or tsr is None else base - tsr
+            r[f"tsr_drop_percent{suffix}"] = (None if base in (None, 0) or tsr is None
+                                              else 100.0 * (base - tsr) / base)
+    return {"checkpoint": str(checkpoint), "world": name, "n_agents": n, "env": env_cfg, "seed": seed,
+            "episodes": episodes, "num_envs": num_envs, "rows": rows,
+            "headline": "tsr (greedy actions); tsr_sampled beside it",
+            "paper_claim": PAPER_NOISE_CLAIM}
+
+
+def write_noise_report(result: dict, json_path, png_path) -> None:
+    """The sweep as JSON and as a PNG of TSR and ACR against sigma (greedy and sampled), each
+    written atomically."""
+    import json
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from iso_mj.atomic import atomic_write
+
+    with atomic_write(json_path, "w") as f:
+        f.write(json.dumps(result, indent=2) + "\n")
+    rows = result["rows"]
+    sig = [r["sigma"] for r in rows]
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.6))
+    for suffix, style, label in (("", "o-", "greedy"), ("_sampled", "s--", "sampled")):
+        ax1.plot(sig, [np.nan if r[f"tsr{suffix}"] is None else r[f"tsr{suffix}"] for r in rows], style, label=label)
+        ax2.plot(sig, [np.nan if r[f"acr{suffix}"] is None else r[f"acr{suffix}"] for r in rows], style, label=label)
+    claim = result.get("paper_claim") or {}
+    clean = next((r for r in rows if r["sigma"] == 0.0 and r["tsr"] is not None), None)
+    if claim and clean:
+        ax1.plot([claim["sigma"]], [clean["tsr"] * (1 - claim["tsr_drop_percent"] / 100)], "k*", markersize=10,
+                 label=f"paper: -{claim['tsr_drop_percent']}% at σ={claim['sigma']}")
+    ax1.set(xlabel="observation noise σ", ylabel="TSR", ylim=(-0.02, 1.02), title="task success rate")
+    ax2.set(xlabel="observation noise σ", ylabel="ACR", title="average cumulative reward")
+    ax1.legend(fontsize=8)
+    ax2.legend(fontsize=8)
+    fig.suptitle(f"{result['world']} n={result['n_agents']}, {result['episodes']} episodes per σ", fontsize=10)
+    fig.tight_layout()
+    with atomic_write(png_path) as f:
+        fig.savefig(f, format="png", dpi=120)
+    plt.close(fig)
