@@ -6,13 +6,49 @@ from typing import Any
 
 import typer
 import yaml
+from typer.core import TyperGroup
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from iso_mj.experiment.ablate import ABLATIONS  # one source for --ablate and `ablate`
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, help="iso-mj: MuJoCo multi-robot benchmark.")
+def _user_error(error: BaseException) -> str | None:
+    """The one-line message of an error caused by bad input (a config, a layout, a file, a
+    full or read-only disk), or None for anything else: that is a bug, and keeps its traceback."""
+    import errno
+
+    from iso_mj.config import ConfigError
+    from iso_mj.experiment.checkpoints import CheckpointError
+    from iso_mj.experiment.run_folder import RunFolderError
+    from iso_mj.intent.dataset import DatasetError
+    from iso_mj.sim import PhysicsError, PlacementError
+
+    if isinstance(error, (ConfigError, PlacementError, PhysicsError, CheckpointError, RunFolderError, DatasetError)):
+        return str(error)
+    if isinstance(error, OSError) and error.errno in (errno.ENOSPC, errno.EDQUOT):
+        return f"cannot write {error.filename or 'the output'}: the disk is full ({error.strerror}); free some space or choose another output folder"
+    if isinstance(error, OSError) and error.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+        return f"cannot write {error.filename or 'the output'}: {error.strerror}; choose a folder you can write to"
+    return None
+
+
+class _Commands(TyperGroup):
+    """The command group: a failure from bad input anywhere in a command (one the command did
+    not catch itself, e.g. a layout that cannot be placed at the first reset or a disk that
+    fills up mid-run) becomes one line on stderr and exit status 2 (`_fail`)."""
+
+    def invoke(self, ctx: Any) -> Any:
+        try:
+            return super().invoke(ctx)
+        except Exception as error:
+            message = _user_error(error)
+            if message is None:
+                raise
+            _fail(ValueError(message))
+
+
+app = typer.Typer(cls=_Commands, add_completion=False, no_args_is_help=True, help="iso-mj: MuJoCo multi-robot benchmark.")
 console = Console()
 
 
@@ -22,13 +58,24 @@ def _root() -> None:
 
 
 def parse_overrides(pairs: list[str] | None) -> dict[str, Any]:
-    """`--set key=value` pairs as a dict; values are read as YAML (numbers, lists, bools)."""
+    """`--set key=value` pairs as a dict; values are read as YAML (numbers, lists, bools).
+    ConfigError (one line: which pair, what is wrong) for a pair that is not key=value or
+    whose value is not YAML."""
+    from iso_mj.config import ConfigError
+
     out: dict[str, Any] = {}
     for pair in pairs or []:
         key, sep, value = pair.partition("=")
-        if not sep or not key:
-            raise typer.BadParameter(f"expected key=value, got {pair!r}", param_hint="--set")
-        out[key.strip()] = yaml.safe_load(value)
+        if not sep or not key.strip():
+            raise ConfigError(f"--set {pair!r}: expected key=value, e.g. --set max_steps=100")
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError as error:
+            problem = getattr(error, "problem", None) or str(error).splitlines()[0]
+            raise ConfigError(
+                f"--set {pair!r}: the value {value!r} is not valid YAML ({problem}); write numbers, true/false, "
+                "lists such as [0.4, 0.9], or quote a string"
+            ) from None
     return out
 
 
@@ -50,31 +97,26 @@ def env_command(
     policy: str = typer.Option("heuristic", "--policy", "-p", help="heuristic | random | noisy[:EPS] | checkpoint path"),
     seed: int = typer.Option(0, "--seed", help="Seed of the first episode (episode k uses seed + k)."),
     overrides: list[str] = typer.Option(None, "--set", help="Config override key=value (repeatable)."),
-    num_envs: int = typer.Option(1, "--num-envs", min=1, help="Worlds stepped together (results do not depend on it)."),
-    threads: int = typer.Option(1, "--threads", min=1, help="Rollout worker processes (1: this process)."),
 ) -> None:
-    """Run a policy in a world and print TSR, return, collisions and env steps/s."""
+    """Run a scripted policy in a world and print TSR, return, collisions and env steps/s."""
     from iso_mj.config import ConfigError
     from iso_mj.envs import make_env
     from iso_mj.experiment.evaluation import run_episodes
     from iso_mj.experiment.policies import resolve_policy
 
     try:
-        config = parse_overrides(overrides)
-        env = make_env(world, n_agents=agents, seed=seed, **config)
+        env = make_env(world, n_agents=agents, seed=seed, **parse_overrides(overrides))
         act = resolve_policy(policy, env)
     except (ConfigError, ValueError) as error:
         _fail(error)
 
-    worlds = env if num_envs == 1 else (lambda i: env if i == 0 else make_env(world, n_agents=agents, seed=seed, **config))
     with Progress(
         TextColumn(f"{env.name} n={agents} {policy}"), BarColumn(), MofNCompleteColumn(),
         TextColumn("episodes"), TimeElapsedColumn(), console=console, transient=True,
     ) as progress:
         task = progress.add_task("episodes", total=episodes)
         summary = run_episodes(
-            worlds, act, episodes, seed, on_episode=lambda i, stats: progress.advance(task),
-            num_envs=num_envs, threads=threads,
+            env, act, episodes, seed, on_episode=lambda i, stats: progress.advance(task)
         )
     table = Table(
         title=f"{env.name}, {agents} robots, {policy} policy, {episodes} episodes (seeds {seed}..{seed + episodes - 1})",
@@ -109,8 +151,6 @@ def labels_collect(
     seed: int = typer.Option(0, "--seed", help="Seed of the first episode (episode k uses seed + k)."),
     out: str = typer.Option(..., "--out", "-o", help="Output .npz file (written atomically)."),
     overrides: list[str] = typer.Option(None, "--set", help="Config override key=value (repeatable)."),
-    num_envs: int = typer.Option(1, "--num-envs", min=1, help="Worlds stepped together (the data set does not depend on it)."),
-    threads: int = typer.Option(1, "--threads", min=1, help="Rollout worker processes (1: this process)."),
 ) -> None:
     """Run a policy and write a labelled data set (obs, state, actions, labels, episode ids)."""
     from iso_mj.config import ConfigError
@@ -120,17 +160,14 @@ def labels_collect(
 
     try:
         check_writable(out)
-        config = parse_overrides(overrides)
-        env = make_env(scenario, n_agents=agents, seed=seed, **config)
+        env = make_env(scenario, n_agents=agents, seed=seed, **parse_overrides(overrides))
         act = resolve_policy(policy, env)
-        worlds = env if num_envs == 1 else (lambda i: env if i == 0 else make_env(scenario, n_agents=agents, seed=seed, **config))
         with Progress(
             TextColumn(f"collect {env.name} n={agents} {policy}"), BarColumn(), MofNCompleteColumn(),
             TextColumn("episodes"), TimeElapsedColumn(), console=console, transient=True,
         ) as progress:
             task = progress.add_task("episodes", total=episodes)
-            dataset = collect_dataset(worlds, act, episodes, seed, policy, on_episode=lambda i: progress.advance(task),
-                                      num_envs=num_envs, threads=threads)
+            dataset = collect_dataset(env, act, episodes, seed, policy, on_episode=lambda i: progress.advance(task))
         path = save_dataset(dataset, out)
     except (ConfigError, DatasetError, ValueError, OSError) as error:
         _fail(error)
@@ -292,10 +329,9 @@ def train_command(
     seed: int = typer.Option(0, "--seed", help="Run seed."),
     out: str = typer.Option(..., "--out", "-o", help="Run folder: config, metrics.jsonl, summary.json, checkpoint.pt."),
     num_envs: int = typer.Option(None, "--num-envs", help="Worlds stepped together (default: the core count)."),
-    threads: int = typer.Option(None, "--threads", min=1,
-                                help="Rollout worker processes, training and evaluation (default 1: this process)."),
     eval_every: int = typer.Option(10_000, "--eval-every", help="Env steps between evaluations and checkpoints."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its checkpoint."),
+    force: bool = typer.Option(False, "--force", help="Replace the run already in --out (its checkpoint, metrics and summary)."),
     ablate: list[str] = typer.Option(None, "--ablate", help="gain | attention | iso | agea (repeatable)."),
     heads: int = typer.Option(None, "--heads", help="GAIN attention heads (the K = 1 ablation: --heads 1)."),
     overrides: list[str] = typer.Option(None, "--set", help="key=value (learner), env.key=value, run.key=value."),
@@ -307,6 +343,7 @@ def train_command(
     from iso_mj.config import ConfigError
     from iso_mj.envs import make_env
     from iso_mj.experiment.checkpoints import CheckpointError
+    from iso_mj.experiment.run_folder import RunFolderError
     from iso_mj.experiment.runner import RichProgress, RunError, Runner
 
     try:
@@ -323,8 +360,6 @@ def train_command(
         run_cfg = {"steps": steps, "seed": seed, "eval_every": eval_every, **run_over}
         if num_envs is not None:
             run_cfg["num_envs"] = num_envs
-        if threads is not None:
-            run_cfg["threads"] = threads
         callbacks = [RichProgress(f"{algo} {scenario} n={agents}", console=console)] if progress else []
         replays = None
         if record_every:
@@ -335,9 +370,9 @@ def train_command(
             callbacks.append(replays)
         runner = Runner(lambda i: adapt_env(algo, make_env(scenario, n_agents=agents, seed=seed, **env_over))[0], algo,
                         run_cfg, learner_over, out=out, callbacks=callbacks, resume=resume,
-                        meta={"world": scenario.removesuffix("_v0"), "n_agents": agents, "env": env_over, **adapted})
+                        meta={"world": scenario.removesuffix("_v0"), "n_agents": agents, **adapted}, force=force)
         summary = runner.run()
-    except (ConfigError, CheckpointError) as error:
+    except (ConfigError, CheckpointError, RunFolderError) as error:
         _fail(error)
     except RunError as error:
         _fail(RuntimeError(f"run stopped: {error}"), code=1)
@@ -351,65 +386,6 @@ def train_command(
     if replays is not None and replays.written:
         console.print(f"evaluation replays: {', '.join(map(str, replays.written))}")
         console.print(f"open one with: iso-mj replay {replays.written[-1]}")
-
-
-@app.command("eval")
-def eval_command(
-    checkpoint: str = typer.Option(..., "--checkpoint", "-c", help="A run's checkpoint.pt (or its run folder)."),
-    noise: str = typer.Option("0", "--noise", help="Comma-separated observation-noise sigmas, e.g. 0,0.05,0.1,0.2,0.3."),
-    episodes: int = typer.Option(20, "--episodes", "-e", min=1, help="Episodes per sigma (the same seeds for each)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the first episode (episode k uses seed + k), and of the noise."),
-    num_envs: int = typer.Option(1, "--num-envs", min=1, help="Worlds stepped together."),
-    threads: int = typer.Option(1, "--threads", min=1, help="Rollout worker processes (1: this process)."),
-    out: str = typer.Option(None, "--out", "-o", help="Folder for noise.json and noise.png (default: the checkpoint's folder)."),
-    scenario: str = typer.Option(None, "--scenario", help="World (default: the one the checkpoint was trained on)."),
-    agents: int = typer.Option(None, "--agents", "-n", help="Robots (default: the checkpoint's)."),
-    overrides: list[str] = typer.Option(None, "--set", help="World config override key=value (repeatable)."),
-) -> None:
-    """Evaluate a checkpoint, greedy and sampled, under observation noise (ObservationNoise):
-    a table here, noise.json and a PNG of TSR and ACR against sigma."""
-    from pathlib import Path
-
-    from iso_mj.config import ConfigError
-    from iso_mj.experiment.checkpoints import CheckpointError
-    from iso_mj.experiment.evaluation import PAPER_NOISE_CLAIM, noise_sweep, write_noise_report
-
-    try:
-        sigmas = [float(x) for x in noise.split(",") if x.strip()]
-    except ValueError:
-        _fail(ValueError(f"--noise {noise!r}: expected comma-separated numbers, e.g. 0,0.05,0.1"))
-    ck = Path(checkpoint)
-    folder = Path(out) if out else (ck if ck.is_dir() else ck.parent)
-    if not folder.is_dir():
-        _fail(FileNotFoundError(f"cannot write the report: folder {folder} does not exist"))
-    try:
-        with Progress(TextColumn(f"eval {checkpoint}"), BarColumn(), MofNCompleteColumn(), TextColumn("episodes"),
-                      TimeElapsedColumn(), console=console, transient=True) as progress:
-            task = progress.add_task("episodes", total=2 * episodes * len(sigmas))
-            result = noise_sweep(str(checkpoint), sigmas, episodes, seed, num_envs=num_envs, threads=threads,
-                                 world=scenario, n_agents=agents, overrides=parse_overrides(overrides),
-                                 on_episode=lambda: progress.advance(task))
-        write_noise_report(result, folder / "noise.json", folder / "noise.png")
-    except (ConfigError, CheckpointError, ValueError, OSError) as error:
-        _fail(error)
-
-    def fmt(x, spec=".3f"):
-        return "n/a" if x is None else format(x, spec)
-
-    table = Table(title=f"{result['world']} n={result['n_agents']}: {episodes} episodes per σ (seeds {seed}..{seed + episodes - 1}); "
-                        "TSR = greedy actions (the headline), sampled beside it")
-    for column in ("σ", "TSR", "TSR sampled", "ACR", "ACR sampled", "TSR drop %", "TSR drop % sampled"):
-        table.add_column(column, justify="right")
-    for r in result["rows"]:
-        table.add_row(f"{r['sigma']:g}", fmt(r["tsr"]), fmt(r["tsr_sampled"]), fmt(r["acr"], ".1f"), fmt(r["acr_sampled"], ".1f"),
-                      fmt(r["tsr_drop_percent"], ".1f"), fmt(r["tsr_drop_percent_sampled"], ".1f"))
-    console.print(table)
-    at = next((r for r in result["rows"] if r["sigma"] == PAPER_NOISE_CLAIM["sigma"]), None)
-    if at is not None:
-        console.print(f"paper: σ = {PAPER_NOISE_CLAIM['sigma']} costs {PAPER_NOISE_CLAIM['tsr_drop_percent']}% TSR; "
-                      f"here: {fmt(at['tsr_drop_percent'], '.1f')} % (greedy), {fmt(at['tsr_drop_percent_sampled'], '.1f')} % (sampled)"
-                      " (n/a: no success at σ = 0 to lose)")
-    console.print(f"wrote {folder / 'noise.json'} and {folder / 'noise.png'}")
 
 
 @app.command("ablate")
@@ -489,11 +465,12 @@ def record_command(
 def replay_command(
     file: str = typer.Argument(..., help="A .rrd replay written by `iso-mj record` or `iso-mj train`."),
 ) -> None:
-    """Open a replay in the Rerun viewer where one can run; otherwise say how to open it."""
+    """Open a replay in the Rerun viewer where one can run (listening on 127.0.0.1 only, Rerun's
+    analytics off); otherwise say how to open it, touching no network."""
     import subprocess
     from pathlib import Path
 
-    from iso_mj.viz.rerun import viewer_command
+    from iso_mj.viz.rerun import VIEWER_BIND, viewer_command, viewer_env
 
     path = Path(file)
     if not path.is_file():
@@ -503,8 +480,8 @@ def replay_command(
         console.print(f"no viewer can run here (no display, or no `rerun` binary); to look at {path}:")
         console.print(f"  rerun {path}        on a machine with a display (pip install rerun-sdk)")
         return
-    subprocess.Popen(command, start_new_session=True)
-    console.print(f"opened {path} in the Rerun viewer ({command[0]})")
+    subprocess.Popen(command, start_new_session=True, env=viewer_env())
+    console.print(f"opened {path} in the Rerun viewer ({command[0]}, listening on {VIEWER_BIND} only, analytics off)")
 
 
 # --------------------------------------------------------------------------- learners (issue 13)

@@ -178,7 +178,9 @@ def _describe(error: ValidationError, model: type[BaseModel], where: str) -> str
     allowed = ", ".join(model.model_fields)
     for err in error.errors():
         field = ".".join(str(p) for p in err["loc"]) or "(config)"
-        if err["type"] == "extra_forbidden":
+        if not err["loc"]:  # a check across fields (a model validator): its message says it all
+            lines.append(f"{where}: {err['msg'].removeprefix('Value error, ')}")
+        elif err["type"] == "extra_forbidden":
             lines.append(f"{where}: unknown field {field!r}; allowed fields: {allowed}")
         else:
             lines.append(f"{where}: {field} = {err.get('input')!r}: {err['msg']}")

@@ -190,7 +190,8 @@ def test_killed_recording_is_readable_up_to_the_last_flush(tmp_path):
         proc.kill()
         proc.wait()
     assert flushed >= 20, "the recording subprocess did not get going"
-    chunks = viz.read_replay(path)  # no footer: the stream reader still reads it
+    assert not path.exists()  # a killed recording never takes the replay's name (atomic rename on close)
+    chunks = viz.read_replay(viz.partial_path(path))  # no footer: the stream reader still reads it
     steps = [at for at, _ in _rows(chunks["/reward/team"], "Scalars:scalars")]
     assert steps[: flushed] == list(range(1, flushed + 1))
     assert "/world/bodies/robot_0/body" in chunks

@@ -159,7 +159,8 @@ class RunFolder:
         return folder
 
     def _check(self, resume: bool, force: bool) -> None:
-        present = [name for name in RUN_FILES if (self.path / name).exists()]
+        # An empty metrics.jsonl (a run killed before its first evaluation) holds nothing to lose.
+        present = [name for name in RUN_FILES if (self.path / name).exists() and (self.path / name).stat().st_size]
         if resume:
             return  # the checkpoint's own checks (load_checkpoint, check_resume) come next
         if present and not force:

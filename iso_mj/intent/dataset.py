@@ -245,6 +245,12 @@ def load_dataset(path: str | os.PathLike[str]) -> LabelledDataset:
     labels, n_intents = arrays["labels"], len(meta["intents"])
     if labels.min() < -1 or labels.max() >= n_intents:
         raise DatasetError(f"{path}: labels must be in [-1, {n_intents - 1}] for {n_intents} intents, got [{labels.min()}, {labels.max()}]")
+    for key in ("obs", "positions", "state", "actions"):  # NaN or inf would poison every model trained on it
+        a = arrays.get(key)
+        if a is not None and np.issubdtype(a.dtype, np.floating) and not np.isfinite(a).all():
+            bad = int((~np.isfinite(a)).sum())
+            raise DatasetError(f"{path}: {key} holds {bad} values that are not finite (NaN or inf) of {a.size}; "
+                               "the data set is damaged: collect it again with `iso-mj labels collect`")
     infos = {k[len("info_"):]: arrays.pop(k) for k in list(arrays) if k.startswith("info_")}
     return LabelledDataset(
         obs=arrays["obs"].astype(np.float32, copy=False),

@@ -3,7 +3,10 @@
 A `ReplayRecorder` is a subscriber. A runner or the CLI hands it what happened
 (`on_reset`, `on_step`, `log_intents`, `log_attention`, `log_metrics`); learners never
 import it. It writes through a file sink only: no viewer, no display, no socket (the
-SDK's usage analytics live in the viewer, which is never started here).
+SDK's usage analytics live in the viewer, which is never started here). Only
+`iso-mj replay` starts a viewer, through `viewer_command`: bound to 127.0.0.1 and with
+Rerun's analytics switched off (a private analytics config that says so), so nothing
+listens beyond this machine and no usage event is recorded or sent.
 
 Entity paths (Rerun's hierarchy; metric names map onto it directly):
 
@@ -33,8 +36,12 @@ intent/accuracy, agea/...) on an `env_steps` timeline, in an .rrd of their own.
 
 Per-step data is buffered in numpy and sent as columns (`send_columns`) every
 `flush_every` steps (or `flush_seconds`), at each episode's end and on close, then
-flushed to the file: a recording killed mid-way leaves a readable file up to its last
-flush (`flushed_steps`).
+flushed to the file. The file is written atomically: the recording goes to
+`partial_path(path)` (`<name>.partial.rrd` beside it) and is renamed over `path` only when
+it closes cleanly, so an existing replay is never replaced by half of a new one. A
+recording killed mid-way (or ended by an error) leaves `path` as it was and what it had
+flushed (`flushed_steps`) readable in the partial file, which the next recording of the
+same path replaces.
 """
 
 from __future__ import annotations
@@ -76,6 +83,19 @@ EVENT_INFO_KEYS: dict[str, str] = {
 }
 _EPISODE_STAT_TOTALS = ("return", "success", "failure")
 _PLANE_HALF_EXTENT = 50.0  # a MuJoCo plane of size 0 is infinite; draw it this large
+
+
+def partial_path(path: str | os.PathLike) -> Path:
+    """Where a recording of `path` is written until it closes cleanly and is renamed to `path`."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.partial{path.suffix}")
+
+
+def _finish_file(partial: Path, path: Path) -> None:
+    """Move a finished recording over its target, flushed to disk first (as iso_mj.atomic)."""
+    with open(partial, "rb+") as f:
+        os.fsync(f.fileno())
+    os.replace(partial, path)
 
 
 def check_output_path(path: str | os.PathLike) -> Path:
@@ -281,7 +301,8 @@ class ReplayRecorder:
             )
         self.rec.set_log_tick_enabled(False)
         self.rec.set_log_time_enabled(False)
-        self.rec.save(str(self.path))
+        self.partial = partial_path(self.path)  # renamed to self.path by a clean close()
+        self.rec.save(str(self.partial))
         self.rec.send_recording_name(f"{getattr(env, 'name', 'env')} n={self.n}")
         self._log_scene()
         self.rec.flush()
@@ -291,16 +312,20 @@ class ReplayRecorder:
     def __enter__(self) -> "ReplayRecorder":
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: type | None, *exc: object) -> None:
+        self.close(complete=exc_type is None)
 
-    def close(self) -> None:
-        """Send what is buffered, flush, and finish the file (its footer); idempotent."""
+    def close(self, complete: bool = True) -> None:
+        """Send what is buffered, flush, finish the file (its footer) and, when `complete`,
+        rename it over `path`; otherwise (an error ended the recording) keep `path` as it was
+        and the recording in `partial`. Idempotent."""
         if self._closed:
             return
         self.flush()
         self.rec.disconnect()
         self._closed = True
+        if complete:
+            _finish_file(self.partial, self.path)
 
     # ------------------------------------------------------------------ scene (static)
 
@@ -849,14 +874,42 @@ VIEWER_BIND = "127.0.0.1"  # the viewer's gRPC server listens on this machine on
 
 
 def viewer_command(path: str | os.PathLike) -> list[str] | None:
-    """The command that opens `path` in the Rerun viewer, or None where no viewer can run here
-    (no `rerun` binary, or no display on Linux)."""
+    """The command that opens `path` in the Rerun viewer, bound to localhost, or None where no
+    viewer can run here (no `rerun` binary, or no display on Linux). Run it with
+    `viewer_env()`, which switches Rerun's analytics off."""
     binary = shutil.which("rerun") or shutil.which("rerun", path=str(Path(sys.executable).parent))
     if binary is None:
         return None
     if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         return None
-    return [binary, str(path)]
+    return [binary, "--bind", VIEWER_BIND, str(path)]
+
+
+def viewer_env(home: str | os.PathLike | None = None) -> dict[str, str]:
+    """The environment for the viewer: this one, with Rerun's config and data folders
+    (XDG_CONFIG_HOME, XDG_DATA_HOME) moved to a private folder whose analytics config says
+    `analytics_enabled: false` (what `rerun analytics disable` writes; Rerun has no
+    environment variable for it). The user's own Rerun settings are left untouched.
+    `home` defaults to ~/.cache/iso-mj/rerun."""
+    import json
+    import uuid
+
+    root = Path(home) if home is not None else Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "iso-mj" / "rerun"
+    config_dir, data_dir = root / "config", root / "data"
+    config = config_dir / "rerun" / "analytics.json"
+    config.parent.mkdir(parents=True, exist_ok=True)
+    wanted = {"analytics_enabled": False, "analytics_id": uuid.uuid4().hex, "metadata": {},
+              "config_file_path": str(config), "data_dir_path": str(data_dir / "rerun" / "analytics")}
+    try:
+        current = json.loads(config.read_text())
+    except (OSError, ValueError):
+        current = None
+    if not (isinstance(current, dict) and current.get("analytics_enabled") is False and current.get("analytics_id")):
+        from iso_mj.atomic import atomic_write
+
+        with atomic_write(config, "w") as f:
+            json.dump(wanted, f)
+    return {**os.environ, "XDG_CONFIG_HOME": str(config_dir), "XDG_DATA_HOME": str(data_dir)}
 
 
 def read_replay(path: str | os.PathLike) -> dict[str, list]:
@@ -889,7 +942,8 @@ class TrainingLog:
             raise RuntimeError(f"Rerun logging is switched off (RERUN=off), so {str(self.path)!r} would stay empty")
         self.rec.set_log_tick_enabled(False)
         self.rec.set_log_time_enabled(False)
-        self.rec.save(str(self.path))
+        self.partial = partial_path(self.path)  # renamed to self.path by close(), as ReplayRecorder
+        self.rec.save(str(self.partial))
         self.every_s, self._last = every_s, 0.0
         self._closed = False
 
@@ -928,3 +982,4 @@ class TrainingLog:
             self.rec.flush()
             self.rec.disconnect()
             self._closed = True
+            _finish_file(self.partial, self.path)
