@@ -195,7 +195,8 @@ class LearnerEntry:
 LEARNERS: dict[str, LearnerEntry] = {}
 
 # Learners that live in their own module register on import; make_learner imports them on demand.
-_MODULES: dict[str, str] = {"iso_magcg": "iso_mj.learners.iso_magcg", "mappo": "iso_mj.learners.mappo",
+_MODULES: dict[str, str] = {"iso_magcg": "iso_mj.learners.iso_magcg",
+                            "iso_magcg_replay": "iso_mj.learners.iso_magcg_replay", "mappo": "iso_mj.learners.mappo",
                             "ippo": "iso_mj.learners.ippo"}
 
 # The baselines of issue 13 (QMIX, QTRAN, MADDPG, COMA), one module each

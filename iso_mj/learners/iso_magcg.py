@@ -1,119 +1,110 @@
-"""ISO-MAGCG: intention-conditioned centralised actor-critic with AGEA (paper sections 3.3-3.5).
+"""ISO-MAGCG on the on-policy engine (paper sections 3.3-3.5): ``--algo iso_magcg``.
 
-Reads top to bottom against Algorithm 1:
+The learner is MAPPO's PPO (``mappo.py``: rollout, GAE, clipping, value normalisation)
+with the paper's three parts added through MAPPO's hooks. The paper's Algorithm 1 (a
+replay buffer and soft target updates) is ``iso_magcg_replay.py``; measured on our
+navigation, that core did not learn (issue 12), so this one is the default.
 
-Upper level (3.3.1).  GAIN (``iso_mj.models.gain``) reads every agent's observation
-history through its GRU (the hidden state is the runner's ``carry``) and gives the
-intention distributions p_i^t of all agents.  L_intent = CE(y_i, p_i) + lambda KL(p_i ||
-p_bar) on the env's labels ``infos[agent]["intent"]`` (label -1 = none: KL only).
+Upper level: GAIN (3.3.1)
+-------------------------
+GAIN (``iso_mj.models.gain``) reads each robot's observation through its GRU (the hidden
+state is the runner's ``carry``) and its graph attention, and gives every robot's
+intention distribution p_i. Acting: p = GAIN(o_t, h_t) for all robots in one call.
 
-Lower level (3.3.2).  One actor shared by all agents (parameter sharing; a one-hot agent
-id is part of its input), pi(o_i, id_i, p_i, p_1..p_N), and one centralised critic with
-one output per agent, Q_j(s, [a_1, p_1, m_1], ..., [a_N, p_N, m_N]) where m is the
-presence flag (0 for a robot out of play: its action and p inputs are zero).  Both are
-[256, 128, 64] ReLU MLPs (Table 5).  Replay buffer, soft target updates (tau = 0.005) of
-critic, actor and GAIN.  TD target (3.3.2):
+Lower level: the intention-conditioned actor-critic (3.3.2)
+-----------------------------------------------------------
+    pi(a | o_i, id_i, p_i, p_1..p_N)             one actor shared by all robots
+    V_i(s, id_i, p_1 m_1..p_N m_N, m_1..m_N)     one centralised value, per robot
 
-    y_j = r_j + gamma (1 - terminated_j) Q'_j(s', a' = pi'(o', p'), p')
+m_j is robot j's presence flag (0 out of play: its p inputs are zero). Both nets are the
+paper's Table 5 [256, 128, 64] ReLU MLPs; the learning rates are Table 5's (actor 3e-4,
+critic 1e-3, GAIN 5e-4).
 
-with p' from the target GAIN at s', its GRU started from this step's hidden state.
+Co-evolution (3.3.3): L_total = alpha1 L_intent + alpha2 L_V
+-------------------------------------------------------------
+The PPO epochs use p as it was when the robots acted (detached: the ratio pi/pi_old needs
+the inputs that acted). After them, GAIN takes ``gain_epochs`` steps on minibatches of
+``gain_batch`` team-steps (Table 5's batch 256):
 
-Discrete actions: the actor gives logits; acting samples from softmax (explore) or takes
-argmax; the actor loss uses a straight-through Gumbel-softmax sample (forward one-hot,
-backward the soft sample's gradient), as discrete MADDPG does.  Box actions: Tanh output
-mapped onto [low, high]; exploration adds N(0, explore_noise) in the normalised units.
+    L_intent = CE(y_i, p_i) + lambda KL(p_i || p_bar)      on the env's labels (-1: KL only)
+    L_V      = huber(V(s, id, p(theta_GAIN)) - R)          the value loss, through p
 
-Bi-level objective and gradient flow (3.3.3) -- what "co-evolution" means here
-------------------------------------------------------------------------------
-    L_total = alpha1 L_intent + alpha2 sum_j L_Q_j        (one backward, two optimisers)
+so the value error backpropagates into the GRU and the attention layers (only GAIN's
+optimiser steps in this phase). ``iso=False`` (``--ablate iso``) drops L_V from GAIN's
+loss: GAIN is trained apart, by L_intent alone. GAIN's GRU is trained one step deep
+from the stored hidden state that acted (truncated BPTT of length 1, as recurrent PPO
+codes do with stored states). ``gain=False`` (``--ablate gain``): no GAIN, no p.
 
-* L_intent updates GAIN only (lr_intent).
-* L_Q updates the critic (lr_critic) AND GAIN: the critic reads p_t with its graph
-  attached, so the TD error backpropagates through p into the GRU and the attention
-  layers.  GAIN thus learns intentions that are both true to the labels and useful to
-  value prediction.  That is the co-evolution.  Target values use no gradient.
-* ``iso=False`` (``--ablate iso``): p is detached before the critic, so GAIN is trained
-  apart, by L_intent alone, and the lower level only reads its output.
-* The actor loss never reaches GAIN or the critic's parameters (p detached, only the
-  actor's optimiser steps); it is not part of L_total, as in the paper.
-* ``gain=False`` (``--ablate gain``): no GAIN, no p anywhere (actor and critic see no
-  intention inputs).
+AGEA (3.4): contribution weights on the policy gradient
+-------------------------------------------------------
+At each update, before the PPO epochs, the value gives each coalition's worth on
+``gain_batch`` sampled team-steps (``agea.coalition_values``): V(N) = sum_j V_j with
+every robot present, V(N \\ i) = sum_{j != i} V_j with robot i's p and presence zeroed.
+The value is trained on such inputs: in every minibatch each other robot is masked out
+of a robot's value input with probability ``agea_mask_prob`` (its p and presence zeroed;
+the target is unchanged), as counterfactual critics are, so V(N \\ i) is never asked of
+an input it never saw. Contributions are normalised by their spread across robots
+(``agea.contributions``), w = softmax(c / tau), and robot i's policy-gradient term is
+multiplied by n w_i (uniform weights give 1). ``agea=False``: w_i = 1/n.
 
-AGEA (3.4, ``agea.py``).  After the critic step, the contributions c_j and weights w_j
-come from the critic with agent j masked out (its action and p inputs zeroed, presence
-0).  pi_hat is an EMA of the actor (rate beta).  The actor's loss is minus the potential
-evaluated at each agent's best response to the others' estimated policies:
+pi_hat (3.4.2) is an EMA of the actor's parameters (rate ``agea_beta``); the proximal term
+mu/2 ||pi_i - pi_hat_i||^2 is taken as the divergence mu/2 KL(pi_i || pi_hat_i) (the
+paper leaves the distance open) and added to the actor's loss. Every update logs
+``agea/weight/agent_i``, ``agea/weight_min``, ``agea/weight_max``, ``agea/contribution/agent_i``
+and the potential ``agea/phi`` = sum_i w_i V_i - mu/2 sum_i KL_i (3.4.3).
 
-    L_actor = - sum_j w_j mean_b Q_j(s, a_j = pi(o_j), a_-j = pi_hat(o_-j), p)
-              + mu/2 sum_j mean_b ||pi_j - pi_hat_j||^2  - entropy_coef H(pi)
-
-(pi_j the action probabilities for Discrete, the action for Box; the others' actions
-under pi_hat are greedy).  ``agea=False`` (``--ablate agea``): w_j = 1/n.
-Phi, w_j and c_j are returned by every update as ``agea/phi``, ``agea/weight/agent_j``,
-``agea/contribution/agent_j``.
+Choices the paper leaves open, ours: the PPO core and its defaults (``mappo.py``); one
+step-deep GRU training; the KL as the proximal distance; the masking probability; GAIN
+trained after, not inside, the PPO epochs.
 """
 
 from __future__ import annotations
 
-import copy
-from typing import Literal
+from typing import ClassVar, Literal
 
-import gymnasium
 import numpy as np
 import torch
 import torch.nn.functional as F
 from pydantic import Field, model_validator
-from torch import Tensor, nn
+from torch import Tensor
 
-from iso_mj.learners.agea import PolicyEstimate, agea_weights, coalition_values, contributions, potential
-from iso_mj.learners.base import (
-    ActOutput,
-    EnvSpec,
-    Learner,
-    LearnerConfig,
-    NonFiniteLossError,
-    Transition,
-    register,
-)
+from iso_mj.learners.agea import PolicyEstimate, agea_weights, coalition_values, contributions
+from iso_mj.learners.base import ActOutput, EnvSpec, NonFiniteLossError, Transition, register
+from iso_mj.learners.mappo import MAPPO, MAPPOConfig, RolloutBuffer
 from iso_mj.models.gain import GAIN, GAINConfig
+from iso_mj.models.nets import forward_fast
 
-__all__ = ["ISOMAGCG", "ISOMAGCGConfig", "mlp"]
+__all__ = ["ISOMAGCG", "ISOMAGCGConfig"]
 
 
-class ISOMAGCGConfig(LearnerConfig):
-    """ISO-MAGCG hyperparameters; defaults are the paper's Table 5 where it gives them."""
+class ISOMAGCGConfig(MAPPOConfig):
+    """ISO-MAGCG hyperparameters: Table 5 where it gives them, MAPPO's PPO defaults otherwise."""
 
-    actor_hidden: tuple[int, ...] = Field((256, 128, 64), description="Actor MLP hidden sizes (Table 5), ReLU.")
-    critic_hidden: tuple[int, ...] = Field((256, 128, 64), description="Critic MLP hidden sizes (Table 5), ReLU.")
+    actor_hidden: tuple[int, ...] = Field((256, 128, 64), description="Actor MLP hidden sizes (Table 5).")
+    critic_hidden: tuple[int, ...] = Field((256, 128, 64), description="Value MLP hidden sizes (Table 5).")
+    activation: Literal["tanh", "relu"] = Field("relu", description="Hidden activation (Table 5: ReLU).")
     lr_actor: float = Field(3e-4, gt=0, description="Actor learning rate (Table 5).")
-    lr_critic: float = Field(1e-3, gt=0, description="Critic learning rate (Table 5).")
+    lr_critic: float = Field(1e-3, gt=0, description="Value learning rate (Table 5).")
     lr_intent: float = Field(5e-4, gt=0, description="GAIN learning rate (Table 5).")
-    gamma: float = Field(0.99, ge=0, le=1, description="Discount factor (Table 5).")
-    tau: float = Field(0.005, gt=0, le=1, description="Soft target update coefficient (Table 5).")
-    batch_size: int = Field(256, ge=1, description="Replay batch size (Table 5).")
-    buffer_size: int = Field(100_000, ge=1, description="Replay capacity in transitions (one world step each). Ours.")
-    learning_starts: int = Field(1000, ge=0, description="Transitions stored before the first update. Ours.")
-    update_every: float = Field(1.0, gt=0, description="Transitions stored per gradient update (K worlds add K per step). Ours.")
-    alpha1: float = Field(1.0, ge=0, description="Weight of L_intent in L_total (paper names it, gives no value).")
-    alpha2: float = Field(1.0, ge=0, description="Weight of sum_j L_Q_j in L_total (paper names it, gives no value).")
-    gain: bool = Field(True, description="Use GAIN intentions (False = the 'no GAIN' ablation).")
-    iso: bool = Field(True, description="Critic TD loss backpropagates into GAIN (False = 'no ISO': GAIN trained apart).")
-    agea: bool = Field(True, description="Contribution weights w = softmax(c / tau) (False = uniform weights).")
+    alpha1: float = Field(1.0, ge=0, description="Weight of L_intent in GAIN's loss (the paper names it, gives no value).")
+    alpha2: float = Field(1.0, ge=0, description="Weight of the value loss in GAIN's loss (co-evolution; 0 with iso=False).")
+    gain: bool = Field(True, description="Use GAIN intentions (False = the 'w/o GAIN' ablation).")
+    iso: bool = Field(True, description="The value loss reaches GAIN (False = 'w/o ISO': GAIN trained by L_intent alone).")
+    agea: bool = Field(True, description="Contribution weights on the policy gradient (False = uniform, 'w/o AGEA').")
     gain_hidden: int = Field(128, ge=1, description="GAIN hidden size (Table 5).")
-    gain_heads: int = Field(4, ge=1, description="GAIN attention heads K (Table 5; K = 1 ablation).")
+    gain_heads: int = Field(4, ge=1, description="GAIN attention heads K (Table 5; the K = 1 ablation sets 1).")
     gain_layers: int = Field(3, ge=1, description="GAIN graph layers (Table 5).")
-    gain_attention: Literal["dense", "sparse", "hierarchical", "mlp"] = Field("dense", description="GAIN attention ('mlp' = GAIN w/ MLP ablation).")
-    lambda_kl: float = Field(0.1, ge=0, description="lambda of the KL term in L_intent (ours; the paper gives none).")
-    fallback_intents: int = Field(4, ge=1, description="|I| when the env has no intention labels (GAIN then learns from L_Q and KL only).")
-    agea_tau: float = Field(1.0, gt=0, description="AGEA temperature tau.")
-    agea_beta: float = Field(0.01, gt=0, le=1, description="AGEA EMA rate beta of the policy estimates.")
-    agea_mu: float = Field(0.1, ge=0, description="AGEA proximal weight mu.")
-    agea_eps: float = Field(1e-2, gt=0, description="eps in c_i = (V(N) - V(N\\i)) / (|V(N)| + eps).")
-    gumbel_tau: float = Field(1.0, gt=0, description="Gumbel-softmax temperature of the discrete actor loss.")
-    entropy_coef: float = Field(0.01, ge=0, description="Entropy bonus of the discrete actor (keeps exploring). Ours.")
-    explore_noise: float = Field(0.1, ge=0, description="Std of the Gaussian exploration noise for Box actions (normalised units).")
-    grad_clip: float = Field(10.0, gt=0, description="Max gradient norm per optimiser step.")
-    agent_id: bool = Field(True, description="One-hot agent id in the shared actor's input.")
+    gain_attention: Literal["dense", "sparse", "hierarchical", "mlp"] = Field(
+        "dense", description="GAIN attention ('mlp' = the 'w/o attention' ablation).")
+    lambda_kl: float = Field(0.1, ge=0, description="lambda of KL(p_i || p_bar) in L_intent (ours; the paper gives none).")
+    fallback_intents: int = Field(4, ge=1, description="|I| when the env gives no intention labels (GAIN then learns from L_V and KL).")
+    gain_epochs: int = Field(4, ge=0, description="GAIN steps per update, after the PPO epochs (ours).")
+    gain_batch: int = Field(256, ge=1, description="Team-steps per GAIN step and per AGEA estimate (Table 5 batch size).")
+    agea_tau: float = Field(1.0, gt=0, description="AGEA temperature tau (paper: 1.0).")
+    agea_beta: float = Field(0.01, gt=0, le=1, description="EMA rate beta of pi_hat.")
+    agea_mu: float = Field(0.1, ge=0, description="Weight mu of the proximal term mu/2 KL(pi || pi_hat).")
+    agea_eps: float = Field(1e-2, gt=0, description="Spreads of contributions below eps * mean|V(N)| count as noise.")
+    agea_mask_prob: float = Field(0.25, ge=0, lt=1, description="Chance that each other robot is masked out of a value input in training.")
 
     @model_validator(mode="after")
     def _heads_divide(self) -> "ISOMAGCGConfig":
@@ -122,396 +113,267 @@ class ISOMAGCGConfig(LearnerConfig):
         return self
 
 
-def mlp(inp: int, hidden: tuple[int, ...], out: int) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for h in hidden:
-        layers += [nn.Linear(inp, h), nn.ReLU()]
-        inp = h
-    layers.append(nn.Linear(inp, out))
-    return nn.Sequential(*layers)
-
-
-class CentralCritic(nn.Module):
-    """Q_j(s, slots, presence) for every agent j: (M, S), (M, N, F), (M, N) -> (M, N)."""
-
-    def __init__(self, state_dim: int, n: int, slot_dim: int, hidden: tuple[int, ...]):
-        super().__init__()
-        self.net = mlp(state_dim + n * (slot_dim + 1), hidden, n)
-
-    def forward(self, state: Tensor, slots: Tensor, present: Tensor) -> Tensor:
-        M = slots.shape[0]
-        x = torch.cat([slots, present[..., None].to(slots.dtype)], -1).reshape(M, -1)
-        return self.net(torch.cat([state, x], -1))
-
-
-class ReplayBuffer:
-    """Ring buffer of Transitions (one row = one world step, all N slots). The GRU carry is
-    stored as float16 (the stored-state recipe of R2D2; it is refreshed only by new data)."""
-
-    FIELDS = ("obs", "state", "masks", "actions", "rewards", "next_obs", "next_state", "next_masks",
-              "terminated", "labels", "carry")
-
-    def __init__(self, capacity: int, spec: EnvSpec, hidden: int):
-        N, d, S = spec.n_agents, spec.obs_dim, spec.state_dim
-        act_shape = (N,) if spec.discrete else (N, spec.action_dim)
-        self.capacity, self.size, self.ptr = capacity, 0, 0
-        self.data = {
-            "obs": np.zeros((capacity, N, d), np.float32),
-            "state": np.zeros((capacity, S), np.float32),
-            "masks": np.zeros((capacity, N), bool),
-            "actions": np.zeros((capacity, *act_shape), np.int64 if spec.discrete else np.float32),
-            "rewards": np.zeros((capacity, N), np.float32),
-            "next_obs": np.zeros((capacity, N, d), np.float32),
-            "next_state": np.zeros((capacity, S), np.float32),
-            "next_masks": np.zeros((capacity, N), bool),
-            "terminated": np.zeros((capacity, N), bool),
-            "labels": np.full((capacity, N), -1, np.int64),
-            "carry": np.zeros((capacity, N, hidden), np.float16),
-        }
-
-    def add(self, rows: dict[str, np.ndarray]) -> None:
-        B = len(rows["obs"])
-        idx = (self.ptr + np.arange(B)) % self.capacity
-        for k, v in rows.items():
-            self.data[k][idx] = v
-        self.ptr = int((self.ptr + B) % self.capacity)
-        self.size = int(min(self.capacity, self.size + B))
-
-    def sample(self, rng: np.random.Generator, batch: int) -> dict[str, np.ndarray]:
-        idx = rng.integers(0, self.size, size=batch)
-        return {k: v[idx] for k, v in self.data.items()}
-
-    def state_dict(self) -> dict:
-        return {"size": self.size, "ptr": self.ptr, "data": {k: v[: self.size].copy() for k, v in self.data.items()}}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.size, self.ptr = int(state["size"]), int(state["ptr"])
-        for k, v in state["data"].items():
-            self.data[k][: self.size] = v
-
-
-def _masked_mean(x: Tensor, m: Tensor, dim: int = 0) -> Tensor:
-    m = m.to(x.dtype)
-    return (x * m).sum(dim) / m.sum(dim).clamp_min(1.0)
-
-
-def _check(name: str, value: Tensor) -> None:
-    if not bool(torch.isfinite(value)):
-        raise NonFiniteLossError(name, float(value.detach()))
-
-
 @register("iso_magcg", ISOMAGCGConfig)
-class ISOMAGCG(Learner):
-    """The paper's method; see the module docstring for the gradient flow."""
+class ISOMAGCG(MAPPO):
+    """MAPPO's PPO + GAIN intentions + AGEA weights; see the module docstring."""
 
-    discrete_actions = True
-    continuous_actions = True
-    on_policy = False
-    centralised_critic = True
+    centralised_critic: ClassVar[bool] = True
 
     def __init__(self, spec: EnvSpec, config: ISOMAGCGConfig, seed: int = 0):
-        super().__init__(spec, config, seed)
         cfg = config
-        torch.manual_seed(seed)  # network initialisation
-        self.np_rng = np.random.default_rng(seed)  # replay sampling
-        self.torch_gen = torch.Generator().manual_seed(seed)  # exploration and Gumbel noise: own stream
-        N, d, S, A = spec.n_agents, spec.obs_dim, spec.state_dim, spec.action_dim
-        self.N, self.A = N, A
         self.I = (spec.n_intents or cfg.fallback_intents) if cfg.gain else 0
-        if isinstance(spec.action_space, gymnasium.spaces.Box):
-            self._low = torch.as_tensor(np.asarray(spec.action_space.low, np.float32).reshape(-1))
-            self._high = torch.as_tensor(np.asarray(spec.action_space.high, np.float32).reshape(-1))
-
-        # Upper level
+        super().__init__(spec, config, seed)  # actor and value sized through _actor_dim / _critic_dim
+        N, d = spec.n_agents, spec.obs_dim
         self.gain: GAIN | None = None
         if cfg.gain:
-            gcfg = GAINConfig(obs_dim=d, n_intents=self.I, hidden=cfg.gain_hidden, heads=cfg.gain_heads,
-                              layers=cfg.gain_layers, attention=cfg.gain_attention, lambda_kl=cfg.lambda_kl)
-            self.gain = GAIN(gcfg)
-            self.gain_target = copy.deepcopy(self.gain).requires_grad_(False)
-            self.gain_opt = torch.optim.Adam(self.gain.parameters(), lr=cfg.lr_intent)
-        # Lower level
-        actor_in = d + (N if cfg.agent_id else 0) + self.I + N * self.I
-        self.actor = mlp(actor_in, cfg.actor_hidden, A)
-        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(seed + 1)
+                self.gain = GAIN(GAINConfig(obs_dim=d, n_intents=self.I, hidden=cfg.gain_hidden, heads=cfg.gain_heads,
+                                            layers=cfg.gain_layers, attention=cfg.gain_attention, lambda_kl=cfg.lambda_kl))
+            self.gain_opt = torch.optim.Adam(self.gain.parameters(), lr=cfg.lr_intent, eps=cfg.adam_eps)
         self.pi_hat = PolicyEstimate(self.actor, cfg.agea_beta)
-        self.critic = CentralCritic(S, N, A + self.I, cfg.critic_hidden)
-        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic)
+        self._np_rng = np.random.default_rng(seed + 2)  # GAIN/AGEA minibatches and value masking: own stream
+        self._weights = torch.full((N,), 1.0 / N)
+        self._probs: np.ndarray | None = None  # p of the last explore act, stored by observe
+        H = cfg.gain_hidden if cfg.gain else 0
+        extra = {"labels": ((N,), np.int64)}
+        if cfg.gain:
+            extra.update(carry=((N, H), np.float32))
+        self.buffer = RolloutBuffer(cfg.rollout_length, spec, extra)
 
-        self.buffer = ReplayBuffer(cfg.buffer_size, spec, cfg.gain_hidden if cfg.gain else 1)
-        self._eye = torch.eye(N)
-        self._due = 0.0
-        self.n_updates = 0
+    # ------------------------------------------------------------------ inputs
 
-    # ------------------------------------------------------------------ encodings
+    def _actor_dim(self) -> int:
+        return self.spec.obs_dim + self._eye.shape[1] + self.I + self.spec.n_agents * self.I
 
-    def _actor_in(self, obs: Tensor, p: Tensor) -> Tensor:
-        B, N, _ = obs.shape
-        parts = [obs]
-        if self.config.agent_id:
-            parts.append(self._eye.expand(B, N, N))
-        if self.I:
-            parts += [p, p.reshape(B, 1, N * self.I).expand(B, N, N * self.I)]
-        return torch.cat(parts, -1)
+    def _critic_dim(self) -> int:
+        N = self.spec.n_agents
+        return self.spec.state_dim + N + N * self.I + N
 
-    def _encode_actions(self, actions: Tensor, mask: Tensor) -> Tensor:
-        """Env actions (B, N) int or (B, N, a) -> critic action inputs (B, N, A), zero where masked."""
-        if self.spec.discrete:
-            a = F.one_hot((actions - self.spec.action_space.start).clamp_min(0), self.A).float()
-        else:
-            a = 2.0 * (actions.float() - self._low) / (self._high - self._low) - 1.0
-        return a * mask[..., None].float()
+    def _intent_actor_in(self, obs: Tensor, p: Tensor) -> Tensor:
+        """(..., N, d), (..., N, I) -> [o_i, id_i, p_i, p_1..p_N] per robot."""
+        N = self.spec.n_agents
+        x = self._actor_in(obs)
+        if not self.I:
+            return x
+        flat = p.reshape(*p.shape[:-2], 1, N * self.I).expand(*p.shape[:-2], N, N * self.I)
+        return torch.cat([x, p, flat], -1)
 
-    def _policy_action(self, logits: Tensor) -> Tensor:
-        """Greedy critic-input action from actor outputs: one-hot argmax or tanh."""
-        if self.spec.discrete:
-            return F.one_hot(logits.argmax(-1), self.A).float()
-        return torch.tanh(logits)
+    def _value_in(self, state: Tensor, p: Tensor, present: Tensor) -> Tensor:
+        """(M, S), (M, N, I), (M, N) bool -> (M, N, F): V_i's input [s, id_i, p_j m_j, m_j]."""
+        N = self.spec.n_agents
+        m = present.to(state.dtype)
+        pm = (p * m[..., None]).reshape(*p.shape[:-2], N * self.I)
+        row = torch.cat([state, pm, m], -1)  # the same for every robot, then its id
+        row = row.unsqueeze(-2).expand(*row.shape[:-1], N, row.shape[-1])
+        eye = torch.eye(N).expand(*row.shape[:-2], N, N)
+        return torch.cat([row[..., : state.shape[-1]], eye, row[..., state.shape[-1]:]], -1)
 
-    def _gumbel_st(self, logits: Tensor) -> Tensor:
-        """F.gumbel_softmax(hard=True) with noise from the learner's own generator: the forward
-        value is the one-hot sample, the gradient that of softmax((logits + g) / gumbel_tau)."""
-        u = torch.rand(logits.shape, generator=self.torch_gen).clamp_(1e-10, 1.0 - 1e-7)
-        soft = torch.softmax((logits - torch.log(-torch.log(u))) / self.config.gumbel_tau, -1)
-        hard = F.one_hot(soft.argmax(-1), self.A).to(soft.dtype)
-        return hard - soft.detach() + soft
-
-    def _intents(self, gain: GAIN, obs: Tensor, hidden: Tensor | None, mask: Tensor):
-        out = gain.forward_step(obs, hidden, mask)
-        return out, out.probs * mask[..., None].to(out.probs.dtype)
+    def _value_fn(self, state: Tensor, p: Tensor, present: Tensor) -> Tensor:
+        """V_j for every robot j, (M, N): the signature ``agea.coalition_values`` expects."""
+        return self.critic(self._value_in(state, p, present)).squeeze(-1)
 
     # ------------------------------------------------------------------ acting
 
     def initial_carry(self, batch: int) -> np.ndarray | None:
         if self.gain is None:
             return None
-        return np.zeros((batch, self.N, self.config.gain_hidden), np.float32)
+        return np.zeros((batch, self.spec.n_agents, self.config.gain_hidden), np.float32)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, masks: np.ndarray, explore: bool, carry: np.ndarray | None = None) -> ActOutput:
         o = torch.as_tensor(obs, dtype=torch.float32)
+        if self.gain is None:
+            return self._sample(forward_fast(self.actor, self._actor_in(o)), explore, carry)
         m = torch.as_tensor(masks, dtype=torch.bool)
-        B, N, _ = o.shape
-        probs_np = None
+        h = None if carry is None else torch.as_tensor(carry, dtype=torch.float32)
+        g = self.gain.forward_step(o, h, m)
+        p = g.probs * m[..., None]
+        out = forward_fast(self.actor, self._intent_actor_in(o, p))
+        return self._sample(out, explore, g.hidden.numpy(), g.probs.numpy())
+
+    def _observe_extra(self, batch: Transition) -> dict[str, np.ndarray]:
+        rows = {"labels": batch.labels}
         if self.gain is not None:
-            h = None if carry is None else torch.as_tensor(carry, dtype=torch.float32)
-            out, p = self._intents(self.gain, o, h, m)
-            carry = out.hidden.numpy()
-            probs_np = out.probs.numpy()
-        else:
-            p = o.new_zeros(B, N, 0)
-        logits = self.actor(self._actor_in(o, p))
+            B = len(batch.obs)
+            rows["carry"] = batch.carry if batch.carry is not None else \
+                np.zeros((B, self.spec.n_agents, self.config.gain_hidden), np.float32)
+        return rows
+
+    # ------------------------------------------------------------------ the PPO hooks
+
+    def _intents(self, obs: Tensor, carry: Tensor, mask: Tensor):
+        """GAIN over (..., N, d) team-steps from their stored hidden states: (p masked, new hidden)."""
+        lead = obs.shape[:-2]
+        N = self.spec.n_agents
+        flat = lambda x: x.reshape(-1, N, *x.shape[len(lead) + 1:])  # noqa: E731
+        g = self.gain.forward_step(flat(obs), flat(carry), flat(mask))
+        p = (g.probs * flat(mask)[..., None]).reshape(*lead, N, self.I)
+        return p, g, g.hidden.reshape(*lead, N, -1)
+
+    def _prepare_rollout(self, t: dict[str, Tensor]) -> None:
+        N = self.spec.n_agents
+        if self.gain is None:
+            t["p"] = t["next_p"] = t["obs"].new_zeros(*t["obs"].shape[:-1], 0)
+        else:  # the same GAIN that acted (it has not stepped since): p_t, and p_{t+1} from the hidden after t
+            t["p"], _, hidden = self._intents(t["obs"], t["carry"], t["masks"])
+            t["next_p"], _, _ = self._intents(t["next_obs"], hidden, t["next_masks"])
+        self._weights = self._agea_weights(t) if self.config.agea else torch.full((N,), 1.0 / N)
+
+    def _actor_features(self, t: dict[str, Tensor]) -> Tensor:
+        return self._intent_actor_in(t["obs"], t["p"])
+
+    def _critic_features(self, t: dict[str, Tensor], next_step: bool = False) -> Tensor:
+        if next_step:
+            return self._value_in(t["next_state"], t["next_p"], t["next_masks"])
+        return self._value_in(t["state"], t["p"], t["masks"])
+
+    def _critic_forward(self, x: Tensor) -> Tensor:
+        """Random masking of the other robots (module docstring), then the value net."""
+        q = self.config.agea_mask_prob
+        if q <= 0 or not self.config.agea:
+            return self.critic(x)
+        N, S, I = self.spec.n_agents, self.spec.state_dim, self.I
+        me = x[:, S:S + N] > 0.5  # the one-hot id: never mask a robot out of its own value
+        drop = torch.as_tensor(self._np_rng.random((len(x), N)) < q) & ~me
+        keep = (~drop).to(x.dtype)
+        x = x.clone()
+        if I:
+            x[:, S + N:S + N + N * I] *= keep.repeat_interleave(I, dim=1)
+        x[:, S + N + N * I:] *= keep
+        return self.critic(x)
+
+    def _pg_weights(self, t: dict[str, Tensor]) -> Tensor | None:
+        if not self.config.agea:
+            return None
+        return (self.spec.n_agents * self._weights).expand_as(t["masks"].to(torch.float32))
+
+    def _actor_penalty(self, x_actor: Tensor, dist) -> Tensor | float:
+        mu = self.config.agea_mu
+        if mu <= 0:
+            return 0.0
+        return 0.5 * mu * self._kl_to_hat(x_actor, dist).mean()
+
+    def _kl_to_hat(self, x_actor: Tensor, dist) -> Tensor:
+        """KL(pi || pi_hat) per row (pi_hat the EMA actor; the same log-std for Box)."""
+        with torch.no_grad():
+            hat_out = self.pi_hat(x_actor)
         if self.spec.discrete:
-            if explore:
-                flat = torch.softmax(logits, -1).reshape(-1, self.A)
-                idx = torch.multinomial(flat, 1, generator=self.torch_gen).view(B, N)
-            else:
-                idx = logits.argmax(-1)
-            actions = (idx + self.spec.action_space.start).numpy().astype(np.int64)
-        else:
-            a = torch.tanh(logits)
-            if explore and self.config.explore_noise > 0:
-                noise = torch.randn(a.shape, generator=self.torch_gen)
-                a = (a + self.config.explore_noise * noise).clamp(-1.0, 1.0)
-            env_a = self._low + (a + 1.0) * 0.5 * (self._high - self._low)
-            env_a = torch.minimum(torch.maximum(env_a, self._low), self._high)
-            actions = env_a.numpy().astype(np.float32).reshape(B, N, *self.spec.action_space.shape)
-        return ActOutput(actions, carry, probs_np)
+            return torch.distributions.kl_divergence(dist, torch.distributions.Categorical(logits=hat_out))
+        hat = torch.distributions.Normal(hat_out, dist.scale.detach())
+        return torch.distributions.kl_divergence(dist, hat).sum(-1)
 
-    # ------------------------------------------------------------------ storing
+    # ------------------------------------------------------------------ AGEA
 
-    def observe(self, batch: Transition) -> None:
-        B = len(batch.obs)
-        rows = {
-            "obs": batch.obs, "state": batch.state, "masks": batch.masks,
-            "actions": batch.actions if self.spec.discrete else batch.actions.reshape(B, self.N, -1),
-            "rewards": batch.rewards, "next_obs": batch.next_obs, "next_state": batch.next_state,
-            "next_masks": batch.next_masks, "terminated": batch.terminated, "labels": batch.labels,
-        }
-        if self.gain is not None and batch.carry is not None:
-            rows["carry"] = batch.carry.astype(np.float16)
-        self.buffer.add(rows)
-        self._due += B / self.config.update_every
+    def _team_sample(self, t: dict[str, Tensor]) -> Tensor:
+        """Indices of up to ``gain_batch`` team-steps (flattened T x B) that hold a robot in play."""
+        live = t["masks"].reshape(-1, self.spec.n_agents).any(-1).nonzero().squeeze(-1)
+        k = min(self.config.gain_batch, len(live))
+        return live[torch.as_tensor(self._np_rng.choice(len(live), size=k, replace=False))] if k else live
 
-    # ------------------------------------------------------------------ learning
+    def _agea_weights(self, t: dict[str, Tensor]) -> Tensor:
+        N, S = self.spec.n_agents, self.spec.state_dim
+        idx = self._team_sample(t)
+        if not len(idx):
+            return torch.full((N,), 1.0 / N)
+        M = t["masks"].shape[0] * t["masks"].shape[1]  # team-steps (explicit: p may have |I| = 0)
+        state = t["state"].reshape(M, S)[idx]
+        p = t["p"].reshape(M, N, self.I)[idx]
+        present = t["masks"].reshape(-1, N)[idx]
+        v_full, v_without = coalition_values(self._value_fn, state, p, present)
+        c = contributions(v_full, v_without, present, self.config.agea_eps)
+        self._contributions = c
+        return agea_weights(c, self.config.agea_tau, present.any(0))
 
-    def ready(self) -> bool:
-        return self.buffer.size >= max(self.config.learning_starts, 1)
+    # ------------------------------------------------------------------ after PPO: GAIN, pi_hat, logs
 
-    def update(self) -> dict[str, float]:
-        """Run the gradient updates due since the last call; mean metrics, {} if none."""
-        if not self.ready():
-            self._due = 0.0
-            return {}
-        n = int(self._due)
-        self._due -= n
-        if n == 0:
-            return {}
-        acc: dict[str, float] = {}
-        for _ in range(n):
-            for k, v in self._update_once().items():
-                acc[k] = acc.get(k, 0.0) + v
-        out = {k: v / n for k, v in acc.items()}
-        out["train/updates"] = float(self.n_updates)
-        return out
-
-    def _batch(self) -> dict[str, Tensor]:
-        raw = self.buffer.sample(self.np_rng, self.config.batch_size)
-        b = {k: torch.as_tensor(v) for k, v in raw.items()}
-        b["carry"] = b["carry"].float()
-        return b
-
-    def _update_once(self) -> dict[str, float]:
-        cfg, N = self.config, self.N
-        b = self._batch()
-        obs, mask, nmask = b["obs"], b["masks"], b["next_masks"]
-        B = obs.shape[0]
-        metrics: dict[str, float] = {}
-
-        # ---- upper level: intentions p_t (with graph) and L_intent (3.3.1)
-        if self.gain is not None:
-            out, p = self._intents(self.gain, obs, b["carry"], mask)
-            l_intent, st = self.gain.loss(out, b["labels"], mask)
-            _check("intent", l_intent)
-            metrics["losses/intent"], metrics["intent/ce"], metrics["intent/kl"] = float(l_intent.detach()), st["ce"], st["kl"]
-            lab = mask & (b["labels"] >= 0)
-            if bool(lab.any()):
-                metrics["intent/train_accuracy"] = float((out.logits.argmax(-1) == b["labels"])[lab].float().mean())
-            p_critic = p if cfg.iso else p.detach()  # co-evolution switch
-            with torch.no_grad():
-                _, p_next = self._intents(self.gain_target, b["next_obs"], out.hidden.detach(), nmask)
-        else:
-            l_intent = obs.new_zeros(())
-            p = p_critic = p_next = obs.new_zeros(B, N, 0)
-
-        # ---- lower level: critic TD loss (3.3.2)
-        with torch.no_grad():
-            a_next = self._policy_action(self.actor_target(self._actor_in(b["next_obs"], p_next)))
-            slots_next = torch.cat([a_next * nmask[..., None], p_next], -1)
-            q_next = self.critic_target(b["next_state"], slots_next, nmask)
-            y = b["rewards"] + cfg.gamma * (~b["terminated"]).float() * q_next
-        a_taken = self._encode_actions(b["actions"], mask)
-        q = self.critic(b["state"], torch.cat([a_taken, p_critic], -1), mask)
-        l_q = _masked_mean((q - y) ** 2, mask, 0).sum()  # sum_j L_Q_j
-        _check("critic", l_q)
-        l_total = cfg.alpha1 * l_intent + cfg.alpha2 * l_q  # (3.3.3)
-        self.critic_opt.zero_grad(set_to_none=True)
-        if self.gain is not None:
-            self.gain_opt.zero_grad(set_to_none=True)
-        l_total.backward()
-        nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.grad_clip)
-        self.critic_opt.step()
-        if self.gain is not None:
-            nn.utils.clip_grad_norm_(self.gain.parameters(), cfg.grad_clip)
-            self.gain_opt.step()
-        metrics["losses/critic"], metrics["losses/total"] = float(l_q.detach()), float(l_total.detach())
-        metrics["critic/q_mean"] = float(_masked_mean(q.detach(), mask, 0).mean())
-
-        # ---- AGEA: contributions and weights from the critic with agents masked out (3.4.1)
-        p_a = p.detach()
-        x_a = self._actor_in(obs, p_a)
-        logits = self.actor(x_a)
-        with torch.no_grad():
-            slots_pi = torch.cat([self._policy_action(logits) * mask[..., None], p_a], -1)
-            v_full, v_wo = coalition_values(self.critic, b["state"], slots_pi, mask)
-            v_i = _masked_mean(self.critic(b["state"], slots_pi, mask), mask, 0)  # V_i under pi
-            c = contributions(v_full, v_wo, mask, cfg.agea_eps)
-            active = mask.any(0)
-            if cfg.agea:
-                w = agea_weights(c, cfg.agea_tau, active)
-            else:
-                w = active.float() / active.float().sum().clamp_min(1.0)
-            hat_logits = self.pi_hat(x_a)
-
-        # ---- AGEA: best response to the estimates pi_hat of the others (3.4.2)
-        if self.spec.discrete:
-            a_cur = self._gumbel_st(logits)  # straight-through Gumbel-softmax
-            pi, pi_hat = torch.softmax(logits, -1), torch.softmax(hat_logits, -1)
-        else:
-            a_cur = pi = torch.tanh(logits)
-            pi_hat = torch.tanh(hat_logits)
-        a_hat = self._policy_action(hat_logits)
-        eye = self._eye.bool()[:, None, :, None]  # (N_i, 1, N_j, 1): slot j is i's own
-        joint = torch.where(eye, a_cur[None], a_hat[None]) * mask[None, ..., None]  # (N, B, N, A)
-        slots = torch.cat([joint, p_a[None].expand(N, B, N, self.I)], -1)
-        q_br = self.critic(b["state"][None].expand(N, B, -1).reshape(N * B, -1),
-                           slots.reshape(N * B, N, -1), mask[None].expand(N, B, N).reshape(N * B, N)).view(N, B, N)
-        q_own = q_br.diagonal(dim1=0, dim2=2)  # (B, N): [b, i] = Q_i at agent i's best response
-        v_br = _masked_mean(q_own, mask, 0)  # (N,)
-        dist2 = _masked_mean(((pi - pi_hat) ** 2).sum(-1), mask, 0)  # (N,) ||pi_i - pi_hat_i||^2
-        l_actor = -(w * v_br).sum() + 0.5 * cfg.agea_mu * dist2.sum()
-        if self.spec.discrete and cfg.entropy_coef > 0:
-            ent = -(pi * torch.log_softmax(logits, -1)).sum(-1)
-            entropy = _masked_mean(ent.reshape(-1), mask.reshape(-1), 0)
-            l_actor = l_actor - cfg.entropy_coef * entropy
-            metrics["actor/entropy"] = float(entropy.detach())
-        _check("actor", l_actor)
-        self.actor_opt.zero_grad(set_to_none=True)
-        l_actor.backward()
-        nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip)
-        self.actor_opt.step()
-        self.critic.zero_grad(set_to_none=True)  # the actor loss left gradients there; never stepped
-
-        # ---- EMA estimates, soft target updates
-        self.pi_hat.update(self.actor)
-        with torch.no_grad():
-            pairs = [(self.actor_target, self.actor), (self.critic_target, self.critic)]
-            if self.gain is not None:
-                pairs.append((self.gain_target, self.gain))
-            for tgt, src in pairs:
-                for pt, ps in zip(tgt.parameters(), src.parameters()):
-                    pt.lerp_(ps, cfg.tau)
-                for bt, bs in zip(tgt.buffers(), src.buffers()):
-                    bt.copy_(bs)
-        self.n_updates += 1
-
-        # ---- potential (3.4.3) and weights, every update
-        with torch.no_grad():
-            phi = potential(w, v_i, dist2.detach(), cfg.agea_mu)
-        metrics["losses/actor"] = float(l_actor.detach())
-        metrics["agea/phi"] = float(phi)
+    def _after_ppo(self, t: dict[str, Tensor], returns: Tensor, out: dict[str, float]) -> None:
+        cfg = self.config
+        N = self.spec.n_agents
+        w = self._weights
+        out["agea/weight_min"], out["agea/weight_max"] = float(w.min()), float(w.max())
         for i in range(N):
-            metrics[f"agea/weight/agent_{i}"] = float(w[i])
-            metrics[f"agea/contribution/agent_{i}"] = float(c[i])
-        return metrics
+            out[f"agea/weight/agent_{i}"] = float(w[i])
+        if cfg.agea and hasattr(self, "_contributions"):
+            for i in range(N):
+                out[f"agea/contribution/agent_{i}"] = float(self._contributions[i])
+        with torch.no_grad():  # the potential Phi = sum_i w_i V_i - mu/2 sum_i KL_i on the rollout
+            x_a = self._actor_features(t)
+            dist = self._dist(x_a)
+            kl = self._kl_to_hat(x_a, dist)  # (T, B, N)
+            m = t["masks"].to(torch.float32)
+            v = self.value_norm.denormalize(self.critic(self._critic_features(t)).squeeze(-1))
+            per_v = (v * m).sum((0, 1)) / m.sum((0, 1)).clamp_min(1)
+            per_kl = (kl * m).sum((0, 1)) / m.sum((0, 1)).clamp_min(1)
+            out["agea/phi"] = float((w * per_v).sum() - 0.5 * cfg.agea_mu * per_kl.sum())
+            out["agea/kl_to_pi_hat"] = float(per_kl.mean())
+        self.pi_hat.update(self.actor)
+        if self.gain is not None:
+            out.update(self._train_gain(t, returns))
+
+    def _train_gain(self, t: dict[str, Tensor], returns: Tensor) -> dict[str, float]:
+        """alpha1 L_intent + alpha2 L_V (module docstring); only GAIN's optimiser steps."""
+        cfg = self.config
+        N, S, d = self.spec.n_agents, self.spec.state_dim, self.spec.obs_dim
+        flat = lambda x, *tail: x.reshape(-1, *tail)  # noqa: E731
+        obs, carry, masks = flat(t["obs"], N, d), flat(t["carry"], N, cfg.gain_hidden), flat(t["masks"], N)
+        labels, state = flat(t["labels"], N), flat(t["state"], S)
+        target = self.value_norm.normalize(flat(returns, N)) if cfg.value_norm else flat(returns, N)
+        acc = {"losses/intent": 0.0, "intent/ce": 0.0, "intent/kl": 0.0, "losses/gain_value": 0.0,
+               "intent/train_accuracy": 0.0, "grad_norm/gain": 0.0}
+        steps = 0
+        for _ in range(cfg.gain_epochs):
+            idx = self._team_sample(t)
+            if not len(idx):
+                break
+            p, g, _ = self._intents(obs[idx], carry[idx], masks[idx])
+            l_intent, st = self.gain.loss(g, labels[idx], masks[idx])
+            loss = cfg.alpha1 * l_intent
+            l_v = torch.zeros(())
+            if cfg.iso and cfg.alpha2 > 0:  # co-evolution: the value error reaches GAIN through p
+                v = self._value_fn(state[idx], p, masks[idx])
+                m = masks[idx]
+                l_v = F.huber_loss(v[m], target[idx][m], delta=cfg.huber_delta)
+                loss = loss + cfg.alpha2 * l_v
+            if not bool(torch.isfinite(loss)):
+                raise NonFiniteLossError("intent", float(loss.detach()))
+            self.gain_opt.zero_grad(set_to_none=True)
+            self.critic_opt.zero_grad(set_to_none=True)
+            loss.backward()
+            self.critic_opt.zero_grad(set_to_none=True)  # the value net learns in the PPO epochs only
+            gn = torch.nn.utils.clip_grad_norm_(self.gain.parameters(), cfg.max_grad_norm)
+            self.gain_opt.step()
+            with torch.no_grad():
+                lab = masks[idx] & (labels[idx] >= 0)
+                hit = (g.probs.argmax(-1) == labels[idx]) & lab
+                acc["intent/train_accuracy"] += float(hit.sum()) / max(1, int(lab.sum()))
+            acc["losses/intent"] += float(l_intent.detach())
+            acc["intent/ce"] += st["ce"]
+            acc["intent/kl"] += st["kl"]
+            acc["losses/gain_value"] += float(l_v.detach())
+            acc["grad_norm/gain"] += float(gn)
+            steps += 1
+        return {k: v / max(1, steps) for k, v in acc.items()}
 
     # ------------------------------------------------------------------ state
 
-    def _modules(self) -> dict[str, nn.Module]:
-        mods: dict[str, nn.Module] = {"actor": self.actor, "actor_target": self.actor_target, "pi_hat": self.pi_hat,
-                                      "critic": self.critic, "critic_target": self.critic_target}
+    def _modules(self) -> dict:
+        mods = {**super()._modules(), "pi_hat": self.pi_hat}
         if self.gain is not None:
-            mods["gain"], mods["gain_target"] = self.gain, self.gain_target
+            mods["gain"] = self.gain
         return mods
 
-    def _optims(self) -> dict[str, torch.optim.Optimizer]:
-        opts = {"actor_opt": self.actor_opt, "critic_opt": self.critic_opt}
+    def state_dict(self) -> dict:
+        state = super().state_dict()
+        state["np_rng"] = self._np_rng.bit_generator.state
+        state["weights"] = self._weights.clone()
         if self.gain is not None:
-            opts["gain_opt"] = self.gain_opt
-        return opts
-
-    def state_dict(self, include_buffer: bool = True) -> dict:
-        return {
-            "modules": {k: m.state_dict() for k, m in self._modules().items()},
-            "optimizers": {k: o.state_dict() for k, o in self._optims().items()},
-            "buffer": self.buffer.state_dict() if include_buffer else None,
-            "np_rng": self.np_rng.bit_generator.state,
-            "torch_gen": self.torch_gen.get_state(),
-            "due": self._due,
-            "n_updates": self.n_updates,
-        }
+            state["optimizers"]["gain"] = self.gain_opt.state_dict()
+        return state
 
     def load_state_dict(self, state: dict) -> None:
-        for k, m in self._modules().items():
-            m.load_state_dict(state["modules"][k])
-        for k, o in self._optims().items():
-            o.load_state_dict(state["optimizers"][k])
-        if state.get("buffer") is not None:
-            self.buffer.load_state_dict(state["buffer"])
-        self.np_rng.bit_generator.state = state["np_rng"]
-        self.torch_gen.set_state(state["torch_gen"])
-        self._due = float(state["due"])
-        self.n_updates = int(state["n_updates"])
-
+        super().load_state_dict(state)
+        self._np_rng.bit_generator.state = state["np_rng"]
+        self._weights = state["weights"].clone()
+        if self.gain is not None:
+            self.gain_opt.load_state_dict(state["optimizers"]["gain"])

@@ -130,8 +130,9 @@ def continuation(state: np.ndarray, next_state: np.ndarray, masks: np.ndarray, n
 class RolloutBuffer:
     """T x B transitions in preallocated arrays (allocated at the first observe, when B is known)."""
 
-    def __init__(self, T: int, spec: EnvSpec):
+    def __init__(self, T: int, spec: EnvSpec, extra: dict[str, tuple[tuple[int, ...], type]] | None = None):
         self.T, self.spec, self.t, self.B = T, spec, 0, 0
+        self.extra = dict(extra or {})  # name -> (per-slot shape after (T, B), dtype): a subclass's own fields
         self.data: dict[str, np.ndarray] = {}
 
     def _allocate(self, B: int) -> None:
@@ -145,6 +146,7 @@ class RolloutBuffer:
             "rewards": np.zeros((T, B, N), np.float32), "next_obs": np.zeros((T, B, N, d), np.float32),
             "next_state": np.zeros((T, B, S), np.float32), "next_masks": np.zeros((T, B, N), bool),
             "truncated": np.zeros((T, B), bool),
+            **{k: np.zeros((T, B, *shape), dtype) for k, (shape, dtype) in self.extra.items()},
         }
 
     @property
@@ -201,7 +203,7 @@ class MAPPO(Learner):
         self._eye = torch.eye(N) if cfg.agent_id else torch.zeros(N, 0)
         with torch.random.fork_rng(devices=[]):  # initialisation from the seed, global RNG untouched
             torch.manual_seed(seed)
-            self.actor = ortho_mlp(d + self._eye.shape[1], cfg.actor_hidden, A, cfg.activation, out_gain=0.01)
+            self.actor = ortho_mlp(self._actor_dim(), cfg.actor_hidden, A, cfg.activation, out_gain=0.01)
             self.critic = ortho_mlp(self._critic_dim(), cfg.critic_hidden, 1, cfg.activation, out_gain=1.0)
         self.log_std = nn.Parameter(torch.full((A,), float(cfg.log_std_init))) if not spec.discrete else None
         actor_params = list(self.actor.parameters()) + ([self.log_std] if self.log_std is not None else [])
@@ -221,6 +223,10 @@ class MAPPO(Learner):
             self._shape = tuple(space.shape)
 
     # ------------------------------------------------------------------ inputs
+
+    def _actor_dim(self) -> int:
+        """The observation and the agent id."""
+        return self.spec.obs_dim + self._eye.shape[1]
 
     def _critic_dim(self) -> int:
         """MAPPO: the env state and the agent id."""
@@ -261,13 +267,18 @@ class MAPPO(Learner):
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, masks: np.ndarray, explore: bool, carry: np.ndarray | None = None) -> ActOutput:
-        B, N = masks.shape
         out = forward_fast(self.actor, self._actor_in(torch.as_tensor(obs, dtype=torch.float32)))
+        return self._sample(out, explore, carry)
+
+    def _sample(self, out: Tensor, explore: bool, carry: np.ndarray | None,
+                intent_probs: np.ndarray | None = None) -> ActOutput:
+        """Env actions from the actor's outputs (B, N, A): a sample (explore) or the mode."""
+        B, N = out.shape[:2]
         if self.spec.discrete:
             if explore:  # Gumbel-max: argmax(logits + G) is a Categorical(logits) sample; -log E ~ Gumbel
                 out = out - torch.empty_like(out).exponential_(generator=self.gen).log_()
             idx = out.argmax(-1)
-            return ActOutput(idx.numpy() + int(self.spec.action_space.start), carry)
+            return ActOutput(idx.numpy() + int(self.spec.action_space.start), carry, intent_probs)
         if explore:
             noise = torch.randn(out.shape, generator=self.gen)
             out = out + self.log_std.exp() * noise
@@ -275,7 +286,7 @@ class MAPPO(Learner):
         env = self._to_env(raw)
         if explore:
             self._last = (env, raw)
-        return ActOutput(env.reshape(B, N, *self._shape), carry)
+        return ActOutput(env.reshape(B, N, *self._shape), carry, intent_probs)
 
     # ------------------------------------------------------------------ storing
 
@@ -293,8 +304,12 @@ class MAPPO(Learner):
         self.buffer.add({
             "obs": batch.obs, "state": batch.state, "masks": batch.masks, "actions": actions,
             "rewards": batch.rewards, "next_obs": batch.next_obs, "next_state": batch.next_state,
-            "next_masks": batch.next_masks, "truncated": batch.truncated,
+            "next_masks": batch.next_masks, "truncated": batch.truncated, **self._observe_extra(batch),
         })
+
+    def _observe_extra(self, batch: Transition) -> dict[str, np.ndarray]:
+        """A subclass's own per-step fields for the rollout (declared as the buffer's ``extra``)."""
+        return {}
 
     # ------------------------------------------------------------------ learning
 
@@ -308,9 +323,35 @@ class MAPPO(Learner):
         metrics["train/updates"] = float(self.n_updates)
         return metrics
 
-    def _values(self, obs: Tensor, state: Tensor) -> Tensor:
-        """Value net outputs (normalised units), (..., N)."""
-        return self.critic(self._critic_in(obs, state)).squeeze(-1)
+    # Hooks over the rollout's tensors ``t`` (time-major (T, B, ...)); ISO-MAGCG extends them.
+
+    def _prepare_rollout(self, t: dict[str, Tensor]) -> None:
+        """Add derived tensors to ``t`` before any feature is built (nothing for MAPPO)."""
+
+    def _actor_features(self, t: dict[str, Tensor]) -> Tensor:
+        """Actor inputs (T, B, N, F) of the rollout."""
+        return self._actor_in(t["obs"])
+
+    def _critic_features(self, t: dict[str, Tensor], next_step: bool = False) -> Tensor:
+        """Value inputs (T, B, N, F) at each step, or at the step after it."""
+        if next_step:
+            return self._critic_in(t["next_obs"], t["next_state"])
+        return self._critic_in(t["obs"], t["state"])
+
+    def _critic_forward(self, x_critic: Tensor) -> Tensor:
+        """The value net on a training minibatch's inputs (ISO-MAGCG masks robots at random here)."""
+        return self.critic(x_critic)
+
+    def _pg_weights(self, t: dict[str, Tensor]) -> Tensor | None:
+        """Per agent-step weights (T, B, N) of the policy-gradient term, or None (all 1)."""
+        return None
+
+    def _actor_penalty(self, x_actor: Tensor, dist) -> Tensor | float:
+        """An extra actor loss on a minibatch (its actor inputs and policy); 0 for MAPPO."""
+        return 0.0
+
+    def _after_ppo(self, t: dict[str, Tensor], returns: Tensor, out: dict[str, float]) -> None:
+        """Called once after the PPO epochs with the rollout's returns (T, B, N); adds metrics to ``out``."""
 
     def _ppo(self, data: dict[str, np.ndarray]) -> dict[str, float]:
         cfg = self.config
@@ -319,11 +360,12 @@ class MAPPO(Learner):
 
         # ---- behaviour log-probs and values (the nets have not changed since the rollout began)
         with torch.no_grad():
-            x_actor = self._actor_in(t["obs"])
-            x_critic = self._critic_in(t["obs"], t["state"])
+            self._prepare_rollout(t)
+            x_actor = self._actor_features(t)
+            x_critic = self._critic_features(t)
             v_raw = self.critic(x_critic).squeeze(-1)
             values = self.value_norm.denormalize(v_raw)
-            next_values = self.value_norm.denormalize(self._values(t["next_obs"], t["next_state"]))
+            next_values = self.value_norm.denormalize(self.critic(self._critic_features(t, next_step=True)).squeeze(-1))
         cont = continuation(data["state"], data["next_state"], data["masks"], data["next_masks"], data["truncated"])
         adv, ret = gae(data["rewards"], values.numpy(), next_values.numpy(), data["next_masks"].astype(np.float32),
                        cont.astype(np.float32), cfg.gamma, cfg.gae_lambda)
@@ -340,6 +382,9 @@ class MAPPO(Learner):
             logp_old = self._logp(self._dist(xa), acts)
         if cfg.advantage_norm and len(adv_t) > 1:
             adv_t = (adv_t - adv_t.mean()) / (adv_t.std() + 1e-8)
+        pg_weights = self._pg_weights(t)
+        if pg_weights is not None:
+            adv_t = adv_t * pg_weights.reshape(-1)[sel]
         if cfg.value_norm:
             self.value_norm.update(ret_t)
             target = self.value_norm.normalize(ret_t)
@@ -365,8 +410,8 @@ class MAPPO(Learner):
                 ratio = log_ratio.exp()
                 a = adv_t[mb]
                 l_actor = -torch.min(ratio * a, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * a).mean() \
-                    - cfg.entropy_coef * entropy.mean()
-                v = self.critic(xc[mb]).squeeze(-1)
+                    - cfg.entropy_coef * entropy.mean() + self._actor_penalty(xa[mb], dist)
+                v = self._critic_forward(xc[mb]).squeeze(-1)
                 l_v = F.huber_loss(v, target[mb], reduction="none", delta=cfg.huber_delta)
                 if cfg.value_clip > 0:
                     v_clip = v_old[mb] + (v - v_old[mb]).clamp(-cfg.value_clip, cfg.value_clip)
@@ -402,6 +447,7 @@ class MAPPO(Learner):
             out["train/agent_steps"] = float(M)
             if self.log_std is not None:
                 out["actor/std"] = float(self.log_std.exp().mean())
+        self._after_ppo(t, torch.as_tensor(ret), out)
         return out
 
     def _logp(self, dist, actions: Tensor) -> Tensor:

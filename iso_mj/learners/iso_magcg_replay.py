@@ -1,0 +1,518 @@
+"""ISO-MAGCG, the paper's Algorithm 1 (replay buffer, soft targets): ``--algo iso_magcg_replay``.
+
+The default ISO-MAGCG (``iso_magcg.py``) runs on the on-policy engine; this replay core
+stays available and is reported beside it. Reads top to bottom against Algorithm 1:
+
+Upper level (3.3.1).  GAIN (``iso_mj.models.gain``) reads every agent's observation
+history through its GRU (the hidden state is the runner's ``carry``) and gives the
+intention distributions p_i^t of all agents.  L_intent = CE(y_i, p_i) + lambda KL(p_i ||
+p_bar) on the env's labels ``infos[agent]["intent"]`` (label -1 = none: KL only).
+
+Lower level (3.3.2).  One actor shared by all agents (parameter sharing; a one-hot agent
+id is part of its input), pi(o_i, id_i, p_i, p_1..p_N), and one centralised critic with
+one output per agent, Q_j(s, [a_1, p_1, m_1], ..., [a_N, p_N, m_N]) where m is the
+presence flag (0 for a robot out of play: its action and p inputs are zero).  Both are
+[256, 128, 64] ReLU MLPs (Table 5).  Replay buffer, soft target updates (tau = 0.005) of
+critic, actor and GAIN.  TD target (3.3.2):
+
+    y_j = r_j + gamma (1 - terminated_j) Q'_j(s', a' = pi'(o', p'), p')
+
+with p' from the target GAIN at s', its GRU started from this step's hidden state.
+
+Discrete actions: the actor gives logits; acting samples from softmax (explore) or takes
+argmax; the actor loss uses a straight-through Gumbel-softmax sample (forward one-hot,
+backward the soft sample's gradient), as discrete MADDPG does.  Box actions: Tanh output
+mapped onto [low, high]; exploration adds N(0, explore_noise) in the normalised units.
+
+Bi-level objective and gradient flow (3.3.3) -- what "co-evolution" means here
+------------------------------------------------------------------------------
+    L_total = alpha1 L_intent + alpha2 sum_j L_Q_j        (one backward, two optimisers)
+
+* L_intent updates GAIN only (lr_intent).
+* L_Q updates the critic (lr_critic) AND GAIN: the critic reads p_t with its graph
+  attached, so the TD error backpropagates through p into the GRU and the attention
+  layers.  GAIN thus learns intentions that are both true to the labels and useful to
+  value prediction.  That is the co-evolution.  Target values use no gradient.
+* ``iso=False`` (``--ablate iso``): p is detached before the critic, so GAIN is trained
+  apart, by L_intent alone, and the lower level only reads its output.
+* The actor loss never reaches GAIN or the critic's parameters (p detached, only the
+  actor's optimiser steps); it is not part of L_total, as in the paper.
+* ``gain=False`` (``--ablate gain``): no GAIN, no p anywhere (actor and critic see no
+  intention inputs).
+
+AGEA (3.4, ``agea.py``).  After the critic step, the contributions c_j and weights w_j
+come from the critic with agent j masked out (its action and p inputs zeroed, presence
+0).  pi_hat is an EMA of the actor (rate beta).  The actor's loss is minus the potential
+evaluated at each agent's best response to the others' estimated policies:
+
+    L_actor = - sum_j w_j mean_b Q_j(s, a_j = pi(o_j), a_-j = pi_hat(o_-j), p)
+              + mu/2 sum_j mean_b ||pi_j - pi_hat_j||^2  - entropy_coef H(pi)
+
+(pi_j the action probabilities for Discrete, the action for Box; the others' actions
+under pi_hat are greedy).  ``agea=False`` (``--ablate agea``): w_j = 1/n.
+Phi, w_j and c_j are returned by every update as ``agea/phi``, ``agea/weight/agent_j``,
+``agea/contribution/agent_j``.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Literal
+
+import gymnasium
+import numpy as np
+import torch
+import torch.nn.functional as F
+from pydantic import Field, model_validator
+from torch import Tensor, nn
+
+from iso_mj.learners.agea import PolicyEstimate, agea_weights, coalition_values, contributions, potential
+from iso_mj.learners.base import (
+    ActOutput,
+    EnvSpec,
+    Learner,
+    LearnerConfig,
+    NonFiniteLossError,
+    Transition,
+    register,
+)
+from iso_mj.models.gain import GAIN, GAINConfig
+
+__all__ = ["ISOMAGCGReplay", "ISOMAGCGReplayConfig", "mlp"]
+
+
+class ISOMAGCGReplayConfig(LearnerConfig):
+    """ISO-MAGCG hyperparameters; defaults are the paper's Table 5 where it gives them."""
+
+    actor_hidden: tuple[int, ...] = Field((256, 128, 64), description="Actor MLP hidden sizes (Table 5), ReLU.")
+    critic_hidden: tuple[int, ...] = Field((256, 128, 64), description="Critic MLP hidden sizes (Table 5), ReLU.")
+    lr_actor: float = Field(3e-4, gt=0, description="Actor learning rate (Table 5).")
+    lr_critic: float = Field(1e-3, gt=0, description="Critic learning rate (Table 5).")
+    lr_intent: float = Field(5e-4, gt=0, description="GAIN learning rate (Table 5).")
+    gamma: float = Field(0.99, ge=0, le=1, description="Discount factor (Table 5).")
+    tau: float = Field(0.005, gt=0, le=1, description="Soft target update coefficient (Table 5).")
+    batch_size: int = Field(256, ge=1, description="Replay batch size (Table 5).")
+    buffer_size: int = Field(100_000, ge=1, description="Replay capacity in transitions (one world step each). Ours.")
+    learning_starts: int = Field(1000, ge=0, description="Transitions stored before the first update. Ours.")
+    update_every: float = Field(1.0, gt=0, description="Transitions stored per gradient update (K worlds add K per step). Ours.")
+    alpha1: float = Field(1.0, ge=0, description="Weight of L_intent in L_total (paper names it, gives no value).")
+    alpha2: float = Field(1.0, ge=0, description="Weight of sum_j L_Q_j in L_total (paper names it, gives no value).")
+    gain: bool = Field(True, description="Use GAIN intentions (False = the 'no GAIN' ablation).")
+    iso: bool = Field(True, description="Critic TD loss backpropagates into GAIN (False = 'no ISO': GAIN trained apart).")
+    agea: bool = Field(True, description="Contribution weights w = softmax(c / tau) (False = uniform weights).")
+    gain_hidden: int = Field(128, ge=1, description="GAIN hidden size (Table 5).")
+    gain_heads: int = Field(4, ge=1, description="GAIN attention heads K (Table 5; K = 1 ablation).")
+    gain_layers: int = Field(3, ge=1, description="GAIN graph layers (Table 5).")
+    gain_attention: Literal["dense", "sparse", "hierarchical", "mlp"] = Field("dense", description="GAIN attention ('mlp' = GAIN w/ MLP ablation).")
+    lambda_kl: float = Field(0.1, ge=0, description="lambda of the KL term in L_intent (ours; the paper gives none).")
+    fallback_intents: int = Field(4, ge=1, description="|I| when the env has no intention labels (GAIN then learns from L_Q and KL only).")
+    agea_tau: float = Field(1.0, gt=0, description="AGEA temperature tau.")
+    agea_beta: float = Field(0.01, gt=0, le=1, description="AGEA EMA rate beta of the policy estimates.")
+    agea_mu: float = Field(0.1, ge=0, description="AGEA proximal weight mu.")
+    agea_eps: float = Field(1e-2, gt=0, description="eps in c_i = (V(N) - V(N\\i)) / (|V(N)| + eps).")
+    gumbel_tau: float = Field(1.0, gt=0, description="Gumbel-softmax temperature of the discrete actor loss.")
+    entropy_coef: float = Field(0.01, ge=0, description="Entropy bonus of the discrete actor (keeps exploring). Ours.")
+    explore_noise: float = Field(0.1, ge=0, description="Std of the Gaussian exploration noise for Box actions (normalised units).")
+    grad_clip: float = Field(10.0, gt=0, description="Max gradient norm per optimiser step.")
+    agent_id: bool = Field(True, description="One-hot agent id in the shared actor's input.")
+
+    @model_validator(mode="after")
+    def _heads_divide(self) -> "ISOMAGCGReplayConfig":
+        if self.gain and self.gain_hidden % self.gain_heads:
+            raise ValueError(f"gain_hidden ({self.gain_hidden}) must be divisible by gain_heads ({self.gain_heads})")
+        return self
+
+
+def mlp(inp: int, hidden: tuple[int, ...], out: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for h in hidden:
+        layers += [nn.Linear(inp, h), nn.ReLU()]
+        inp = h
+    layers.append(nn.Linear(inp, out))
+    return nn.Sequential(*layers)
+
+
+class CentralCritic(nn.Module):
+    """Q_j(s, slots, presence) for every agent j: (M, S), (M, N, F), (M, N) -> (M, N)."""
+
+    def __init__(self, state_dim: int, n: int, slot_dim: int, hidden: tuple[int, ...]):
+        super().__init__()
+        self.net = mlp(state_dim + n * (slot_dim + 1), hidden, n)
+
+    def forward(self, state: Tensor, slots: Tensor, present: Tensor) -> Tensor:
+        M = slots.shape[0]
+        x = torch.cat([slots, present[..., None].to(slots.dtype)], -1).reshape(M, -1)
+        return self.net(torch.cat([state, x], -1))
+
+
+class ReplayBuffer:
+    """Ring buffer of Transitions (one row = one world step, all N slots). The GRU carry is
+    stored as float16 (the stored-state recipe of R2D2; it is refreshed only by new data)."""
+
+    FIELDS = ("obs", "state", "masks", "actions", "rewards", "next_obs", "next_state", "next_masks",
+              "terminated", "labels", "carry")
+
+    def __init__(self, capacity: int, spec: EnvSpec, hidden: int):
+        N, d, S = spec.n_agents, spec.obs_dim, spec.state_dim
+        act_shape = (N,) if spec.discrete else (N, spec.action_dim)
+        self.capacity, self.size, self.ptr = capacity, 0, 0
+        self.data = {
+            "obs": np.zeros((capacity, N, d), np.float32),
+            "state": np.zeros((capacity, S), np.float32),
+            "masks": np.zeros((capacity, N), bool),
+            "actions": np.zeros((capacity, *act_shape), np.int64 if spec.discrete else np.float32),
+            "rewards": np.zeros((capacity, N), np.float32),
+            "next_obs": np.zeros((capacity, N, d), np.float32),
+            "next_state": np.zeros((capacity, S), np.float32),
+            "next_masks": np.zeros((capacity, N), bool),
+            "terminated": np.zeros((capacity, N), bool),
+            "labels": np.full((capacity, N), -1, np.int64),
+            "carry": np.zeros((capacity, N, hidden), np.float16),
+        }
+
+    def add(self, rows: dict[str, np.ndarray]) -> None:
+        B = len(rows["obs"])
+        idx = (self.ptr + np.arange(B)) % self.capacity
+        for k, v in rows.items():
+            self.data[k][idx] = v
+        self.ptr = int((self.ptr + B) % self.capacity)
+        self.size = int(min(self.capacity, self.size + B))
+
+    def sample(self, rng: np.random.Generator, batch: int) -> dict[str, np.ndarray]:
+        idx = rng.integers(0, self.size, size=batch)
+        return {k: v[idx] for k, v in self.data.items()}
+
+    def state_dict(self) -> dict:
+        return {"size": self.size, "ptr": self.ptr, "data": {k: v[: self.size].copy() for k, v in self.data.items()}}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.size, self.ptr = int(state["size"]), int(state["ptr"])
+        for k, v in state["data"].items():
+            self.data[k][: self.size] = v
+
+
+def _masked_mean(x: Tensor, m: Tensor, dim: int = 0) -> Tensor:
+    m = m.to(x.dtype)
+    return (x * m).sum(dim) / m.sum(dim).clamp_min(1.0)
+
+
+def _check(name: str, value: Tensor) -> None:
+    if not bool(torch.isfinite(value)):
+        raise NonFiniteLossError(name, float(value.detach()))
+
+
+@register("iso_magcg_replay", ISOMAGCGReplayConfig)
+class ISOMAGCGReplay(Learner):
+    """The paper's method; see the module docstring for the gradient flow."""
+
+    discrete_actions = True
+    continuous_actions = True
+    on_policy = False
+    centralised_critic = True
+
+    def __init__(self, spec: EnvSpec, config: ISOMAGCGReplayConfig, seed: int = 0):
+        super().__init__(spec, config, seed)
+        cfg = config
+        torch.manual_seed(seed)  # network initialisation
+        self.np_rng = np.random.default_rng(seed)  # replay sampling
+        self.torch_gen = torch.Generator().manual_seed(seed)  # exploration and Gumbel noise: own stream
+        N, d, S, A = spec.n_agents, spec.obs_dim, spec.state_dim, spec.action_dim
+        self.N, self.A = N, A
+        self.I = (spec.n_intents or cfg.fallback_intents) if cfg.gain else 0
+        if isinstance(spec.action_space, gymnasium.spaces.Box):
+            self._low = torch.as_tensor(np.asarray(spec.action_space.low, np.float32).reshape(-1))
+            self._high = torch.as_tensor(np.asarray(spec.action_space.high, np.float32).reshape(-1))
+
+        # Upper level
+        self.gain: GAIN | None = None
+        if cfg.gain:
+            gcfg = GAINConfig(obs_dim=d, n_intents=self.I, hidden=cfg.gain_hidden, heads=cfg.gain_heads,
+                              layers=cfg.gain_layers, attention=cfg.gain_attention, lambda_kl=cfg.lambda_kl)
+            self.gain = GAIN(gcfg)
+            self.gain_target = copy.deepcopy(self.gain).requires_grad_(False)
+            self.gain_opt = torch.optim.Adam(self.gain.parameters(), lr=cfg.lr_intent)
+        # Lower level
+        actor_in = d + (N if cfg.agent_id else 0) + self.I + N * self.I
+        self.actor = mlp(actor_in, cfg.actor_hidden, A)
+        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
+        self.pi_hat = PolicyEstimate(self.actor, cfg.agea_beta)
+        self.critic = CentralCritic(S, N, A + self.I, cfg.critic_hidden)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic)
+
+        self.buffer = ReplayBuffer(cfg.buffer_size, spec, cfg.gain_hidden if cfg.gain else 1)
+        self._eye = torch.eye(N)
+        self._due = 0.0
+        self.n_updates = 0
+
+    # ------------------------------------------------------------------ encodings
+
+    def _actor_in(self, obs: Tensor, p: Tensor) -> Tensor:
+        B, N, _ = obs.shape
+        parts = [obs]
+        if self.config.agent_id:
+            parts.append(self._eye.expand(B, N, N))
+        if self.I:
+            parts += [p, p.reshape(B, 1, N * self.I).expand(B, N, N * self.I)]
+        return torch.cat(parts, -1)
+
+    def _encode_actions(self, actions: Tensor, mask: Tensor) -> Tensor:
+        """Env actions (B, N) int or (B, N, a) -> critic action inputs (B, N, A), zero where masked."""
+        if self.spec.discrete:
+            a = F.one_hot((actions - self.spec.action_space.start).clamp_min(0), self.A).float()
+        else:
+            a = 2.0 * (actions.float() - self._low) / (self._high - self._low) - 1.0
+        return a * mask[..., None].float()
+
+    def _policy_action(self, logits: Tensor) -> Tensor:
+        """Greedy critic-input action from actor outputs: one-hot argmax or tanh."""
+        if self.spec.discrete:
+            return F.one_hot(logits.argmax(-1), self.A).float()
+        return torch.tanh(logits)
+
+    def _gumbel_st(self, logits: Tensor) -> Tensor:
+        """F.gumbel_softmax(hard=True) with noise from the learner's own generator: the forward
+        value is the one-hot sample, the gradient that of softmax((logits + g) / gumbel_tau)."""
+        u = torch.rand(logits.shape, generator=self.torch_gen).clamp_(1e-10, 1.0 - 1e-7)
+        soft = torch.softmax((logits - torch.log(-torch.log(u))) / self.config.gumbel_tau, -1)
+        hard = F.one_hot(soft.argmax(-1), self.A).to(soft.dtype)
+        return hard - soft.detach() + soft
+
+    def _intents(self, gain: GAIN, obs: Tensor, hidden: Tensor | None, mask: Tensor):
+        out = gain.forward_step(obs, hidden, mask)
+        return out, out.probs * mask[..., None].to(out.probs.dtype)
+
+    # ------------------------------------------------------------------ acting
+
+    def initial_carry(self, batch: int) -> np.ndarray | None:
+        if self.gain is None:
+            return None
+        return np.zeros((batch, self.N, self.config.gain_hidden), np.float32)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, masks: np.ndarray, explore: bool, carry: np.ndarray | None = None) -> ActOutput:
+        o = torch.as_tensor(obs, dtype=torch.float32)
+        m = torch.as_tensor(masks, dtype=torch.bool)
+        B, N, _ = o.shape
+        probs_np = None
+        if self.gain is not None:
+            h = None if carry is None else torch.as_tensor(carry, dtype=torch.float32)
+            out, p = self._intents(self.gain, o, h, m)
+            carry = out.hidden.numpy()
+            probs_np = out.probs.numpy()
+        else:
+            p = o.new_zeros(B, N, 0)
+        logits = self.actor(self._actor_in(o, p))
+        if self.spec.discrete:
+            if explore:
+                flat = torch.softmax(logits, -1).reshape(-1, self.A)
+                idx = torch.multinomial(flat, 1, generator=self.torch_gen).view(B, N)
+            else:
+                idx = logits.argmax(-1)
+            actions = (idx + self.spec.action_space.start).numpy().astype(np.int64)
+        else:
+            a = torch.tanh(logits)
+            if explore and self.config.explore_noise > 0:
+                noise = torch.randn(a.shape, generator=self.torch_gen)
+                a = (a + self.config.explore_noise * noise).clamp(-1.0, 1.0)
+            env_a = self._low + (a + 1.0) * 0.5 * (self._high - self._low)
+            env_a = torch.minimum(torch.maximum(env_a, self._low), self._high)
+            actions = env_a.numpy().astype(np.float32).reshape(B, N, *self.spec.action_space.shape)
+        return ActOutput(actions, carry, probs_np)
+
+    # ------------------------------------------------------------------ storing
+
+    def observe(self, batch: Transition) -> None:
+        B = len(batch.obs)
+        rows = {
+            "obs": batch.obs, "state": batch.state, "masks": batch.masks,
+            "actions": batch.actions if self.spec.discrete else batch.actions.reshape(B, self.N, -1),
+            "rewards": batch.rewards, "next_obs": batch.next_obs, "next_state": batch.next_state,
+            "next_masks": batch.next_masks, "terminated": batch.terminated, "labels": batch.labels,
+        }
+        if self.gain is not None and batch.carry is not None:
+            rows["carry"] = batch.carry.astype(np.float16)
+        self.buffer.add(rows)
+        self._due += B / self.config.update_every
+
+    # ------------------------------------------------------------------ learning
+
+    def ready(self) -> bool:
+        return self.buffer.size >= max(self.config.learning_starts, 1)
+
+    def update(self) -> dict[str, float]:
+        """Run the gradient updates due since the last call; mean metrics, {} if none."""
+        if not self.ready():
+            self._due = 0.0
+            return {}
+        n = int(self._due)
+        self._due -= n
+        if n == 0:
+            return {}
+        acc: dict[str, float] = {}
+        for _ in range(n):
+            for k, v in self._update_once().items():
+                acc[k] = acc.get(k, 0.0) + v
+        out = {k: v / n for k, v in acc.items()}
+        out["train/updates"] = float(self.n_updates)
+        return out
+
+    def _batch(self) -> dict[str, Tensor]:
+        raw = self.buffer.sample(self.np_rng, self.config.batch_size)
+        b = {k: torch.as_tensor(v) for k, v in raw.items()}
+        b["carry"] = b["carry"].float()
+        return b
+
+    def _update_once(self) -> dict[str, float]:
+        cfg, N = self.config, self.N
+        b = self._batch()
+        obs, mask, nmask = b["obs"], b["masks"], b["next_masks"]
+        B = obs.shape[0]
+        metrics: dict[str, float] = {}
+
+        # ---- upper level: intentions p_t (with graph) and L_intent (3.3.1)
+        if self.gain is not None:
+            out, p = self._intents(self.gain, obs, b["carry"], mask)
+            l_intent, st = self.gain.loss(out, b["labels"], mask)
+            _check("intent", l_intent)
+            metrics["losses/intent"], metrics["intent/ce"], metrics["intent/kl"] = float(l_intent.detach()), st["ce"], st["kl"]
+            lab = mask & (b["labels"] >= 0)
+            if bool(lab.any()):
+                metrics["intent/train_accuracy"] = float((out.logits.argmax(-1) == b["labels"])[lab].float().mean())
+            p_critic = p if cfg.iso else p.detach()  # co-evolution switch
+            with torch.no_grad():
+                _, p_next = self._intents(self.gain_target, b["next_obs"], out.hidden.detach(), nmask)
+        else:
+            l_intent = obs.new_zeros(())
+            p = p_critic = p_next = obs.new_zeros(B, N, 0)
+
+        # ---- lower level: critic TD loss (3.3.2)
+        with torch.no_grad():
+            a_next = self._policy_action(self.actor_target(self._actor_in(b["next_obs"], p_next)))
+            slots_next = torch.cat([a_next * nmask[..., None], p_next], -1)
+            q_next = self.critic_target(b["next_state"], slots_next, nmask)
+            y = b["rewards"] + cfg.gamma * (~b["terminated"]).float() * q_next
+        a_taken = self._encode_actions(b["actions"], mask)
+        q = self.critic(b["state"], torch.cat([a_taken, p_critic], -1), mask)
+        l_q = _masked_mean((q - y) ** 2, mask, 0).sum()  # sum_j L_Q_j
+        _check("critic", l_q)
+        l_total = cfg.alpha1 * l_intent + cfg.alpha2 * l_q  # (3.3.3)
+        self.critic_opt.zero_grad(set_to_none=True)
+        if self.gain is not None:
+            self.gain_opt.zero_grad(set_to_none=True)
+        l_total.backward()
+        nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.grad_clip)
+        self.critic_opt.step()
+        if self.gain is not None:
+            nn.utils.clip_grad_norm_(self.gain.parameters(), cfg.grad_clip)
+            self.gain_opt.step()
+        metrics["losses/critic"], metrics["losses/total"] = float(l_q.detach()), float(l_total.detach())
+        metrics["critic/q_mean"] = float(_masked_mean(q.detach(), mask, 0).mean())
+
+        # ---- AGEA: contributions and weights from the critic with agents masked out (3.4.1)
+        p_a = p.detach()
+        x_a = self._actor_in(obs, p_a)
+        logits = self.actor(x_a)
+        with torch.no_grad():
+            slots_pi = torch.cat([self._policy_action(logits) * mask[..., None], p_a], -1)
+            v_full, v_wo = coalition_values(self.critic, b["state"], slots_pi, mask)
+            v_i = _masked_mean(self.critic(b["state"], slots_pi, mask), mask, 0)  # V_i under pi
+            c = contributions(v_full, v_wo, mask, cfg.agea_eps)
+            active = mask.any(0)
+            if cfg.agea:
+                w = agea_weights(c, cfg.agea_tau, active)
+            else:
+                w = active.float() / active.float().sum().clamp_min(1.0)
+            hat_logits = self.pi_hat(x_a)
+
+        # ---- AGEA: best response to the estimates pi_hat of the others (3.4.2)
+        if self.spec.discrete:
+            a_cur = self._gumbel_st(logits)  # straight-through Gumbel-softmax
+            pi, pi_hat = torch.softmax(logits, -1), torch.softmax(hat_logits, -1)
+        else:
+            a_cur = pi = torch.tanh(logits)
+            pi_hat = torch.tanh(hat_logits)
+        a_hat = self._policy_action(hat_logits)
+        eye = self._eye.bool()[:, None, :, None]  # (N_i, 1, N_j, 1): slot j is i's own
+        joint = torch.where(eye, a_cur[None], a_hat[None]) * mask[None, ..., None]  # (N, B, N, A)
+        slots = torch.cat([joint, p_a[None].expand(N, B, N, self.I)], -1)
+        q_br = self.critic(b["state"][None].expand(N, B, -1).reshape(N * B, -1),
+                           slots.reshape(N * B, N, -1), mask[None].expand(N, B, N).reshape(N * B, N)).view(N, B, N)
+        q_own = q_br.diagonal(dim1=0, dim2=2)  # (B, N): [b, i] = Q_i at agent i's best response
+        v_br = _masked_mean(q_own, mask, 0)  # (N,)
+        dist2 = _masked_mean(((pi - pi_hat) ** 2).sum(-1), mask, 0)  # (N,) ||pi_i - pi_hat_i||^2
+        l_actor = -(w * v_br).sum() + 0.5 * cfg.agea_mu * dist2.sum()
+        if self.spec.discrete and cfg.entropy_coef > 0:
+            ent = -(pi * torch.log_softmax(logits, -1)).sum(-1)
+            entropy = _masked_mean(ent.reshape(-1), mask.reshape(-1), 0)
+            l_actor = l_actor - cfg.entropy_coef * entropy
+            metrics["actor/entropy"] = float(entropy.detach())
+        _check("actor", l_actor)
+        self.actor_opt.zero_grad(set_to_none=True)
+        l_actor.backward()
+        nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip)
+        self.actor_opt.step()
+        self.critic.zero_grad(set_to_none=True)  # the actor loss left gradients there; never stepped
+
+        # ---- EMA estimates, soft target updates
+        self.pi_hat.update(self.actor)
+        with torch.no_grad():
+            pairs = [(self.actor_target, self.actor), (self.critic_target, self.critic)]
+            if self.gain is not None:
+                pairs.append((self.gain_target, self.gain))
+            for tgt, src in pairs:
+                for pt, ps in zip(tgt.parameters(), src.parameters()):
+                    pt.lerp_(ps, cfg.tau)
+                for bt, bs in zip(tgt.buffers(), src.buffers()):
+                    bt.copy_(bs)
+        self.n_updates += 1
+
+        # ---- potential (3.4.3) and weights, every update
+        with torch.no_grad():
+            phi = potential(w, v_i, dist2.detach(), cfg.agea_mu)
+        metrics["losses/actor"] = float(l_actor.detach())
+        metrics["agea/phi"] = float(phi)
+        for i in range(N):
+            metrics[f"agea/weight/agent_{i}"] = float(w[i])
+            metrics[f"agea/contribution/agent_{i}"] = float(c[i])
+        return metrics
+
+    # ------------------------------------------------------------------ state
+
+    def _modules(self) -> dict[str, nn.Module]:
+        mods: dict[str, nn.Module] = {"actor": self.actor, "actor_target": self.actor_target, "pi_hat": self.pi_hat,
+                                      "critic": self.critic, "critic_target": self.critic_target}
+        if self.gain is not None:
+            mods["gain"], mods["gain_target"] = self.gain, self.gain_target
+        return mods
+
+    def _optims(self) -> dict[str, torch.optim.Optimizer]:
+        opts = {"actor_opt": self.actor_opt, "critic_opt": self.critic_opt}
+        if self.gain is not None:
+            opts["gain_opt"] = self.gain_opt
+        return opts
+
+    def state_dict(self, include_buffer: bool = True) -> dict:
+        return {
+            "modules": {k: m.state_dict() for k, m in self._modules().items()},
+            "optimizers": {k: o.state_dict() for k, o in self._optims().items()},
+            "buffer": self.buffer.state_dict() if include_buffer else None,
+            "np_rng": self.np_rng.bit_generator.state,
+            "torch_gen": self.torch_gen.get_state(),
+            "due": self._due,
+            "n_updates": self.n_updates,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for k, m in self._modules().items():
+            m.load_state_dict(state["modules"][k])
+        for k, o in self._optims().items():
+            o.load_state_dict(state["optimizers"][k])
+        if state.get("buffer") is not None:
+            self.buffer.load_state_dict(state["buffer"])
+        self.np_rng.bit_generator.state = state["np_rng"]
+        self.torch_gen.set_state(state["torch_gen"])
+        self._due = float(state["due"])
+        self.n_updates = int(state["n_updates"])
+
