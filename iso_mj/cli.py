@@ -13,6 +13,7 @@ from rich.table import Table
 
 from iso_mj.experiment.ablate import ABLATIONS  # one source for --ablate and `ablate`
 
+
 def _user_error(error: BaseException) -> str | None:
     """The one-line message of an error caused by bad input (a config, a layout, a file, a
     full or read-only disk), or None for anything else: that is a bug, and keeps its traceback."""
@@ -97,26 +98,31 @@ def env_command(
     policy: str = typer.Option("heuristic", "--policy", "-p", help="heuristic | random | noisy[:EPS] | checkpoint path"),
     seed: int = typer.Option(0, "--seed", help="Seed of the first episode (episode k uses seed + k)."),
     overrides: list[str] = typer.Option(None, "--set", help="Config override key=value (repeatable)."),
+    num_envs: int = typer.Option(1, "--num-envs", min=1, help="Worlds stepped together (results do not depend on it)."),
+    threads: int = typer.Option(1, "--threads", min=1, help="Rollout worker processes (1: this process)."),
 ) -> None:
-    """Run a scripted policy in a world and print TSR, return, collisions and env steps/s."""
+    """Run a policy in a world and print TSR, return, collisions and env steps/s."""
     from iso_mj.config import ConfigError
     from iso_mj.envs import make_env
     from iso_mj.experiment.evaluation import run_episodes
     from iso_mj.experiment.policies import resolve_policy
 
     try:
-        env = make_env(world, n_agents=agents, seed=seed, **parse_overrides(overrides))
+        config = parse_overrides(overrides)
+        env = make_env(world, n_agents=agents, seed=seed, **config)
         act = resolve_policy(policy, env)
     except (ConfigError, ValueError) as error:
         _fail(error)
 
+    worlds = env if num_envs == 1 else (lambda i: env if i == 0 else make_env(world, n_agents=agents, seed=seed, **config))
     with Progress(
         TextColumn(f"{env.name} n={agents} {policy}"), BarColumn(), MofNCompleteColumn(),
         TextColumn("episodes"), TimeElapsedColumn(), console=console, transient=True,
     ) as progress:
         task = progress.add_task("episodes", total=episodes)
         summary = run_episodes(
-            env, act, episodes, seed, on_episode=lambda i, stats: progress.advance(task)
+            worlds, act, episodes, seed, on_episode=lambda i, stats: progress.advance(task),
+            num_envs=num_envs, threads=threads,
         )
     table = Table(
         title=f"{env.name}, {agents} robots, {policy} policy, {episodes} episodes (seeds {seed}..{seed + episodes - 1})",
@@ -151,6 +157,8 @@ def labels_collect(
     seed: int = typer.Option(0, "--seed", help="Seed of the first episode (episode k uses seed + k)."),
     out: str = typer.Option(..., "--out", "-o", help="Output .npz file (written atomically)."),
     overrides: list[str] = typer.Option(None, "--set", help="Config override key=value (repeatable)."),
+    num_envs: int = typer.Option(1, "--num-envs", min=1, help="Worlds stepped together (the data set does not depend on it)."),
+    threads: int = typer.Option(1, "--threads", min=1, help="Rollout worker processes (1: this process)."),
 ) -> None:
     """Run a policy and write a labelled data set (obs, state, actions, labels, episode ids)."""
     from iso_mj.config import ConfigError
@@ -160,14 +168,17 @@ def labels_collect(
 
     try:
         check_writable(out)
-        env = make_env(scenario, n_agents=agents, seed=seed, **parse_overrides(overrides))
+        config = parse_overrides(overrides)
+        env = make_env(scenario, n_agents=agents, seed=seed, **config)
         act = resolve_policy(policy, env)
+        worlds = env if num_envs == 1 else (lambda i: env if i == 0 else make_env(scenario, n_agents=agents, seed=seed, **config))
         with Progress(
             TextColumn(f"collect {env.name} n={agents} {policy}"), BarColumn(), MofNCompleteColumn(),
             TextColumn("episodes"), TimeElapsedColumn(), console=console, transient=True,
         ) as progress:
             task = progress.add_task("episodes", total=episodes)
-            dataset = collect_dataset(env, act, episodes, seed, policy, on_episode=lambda i: progress.advance(task))
+            dataset = collect_dataset(worlds, act, episodes, seed, policy, on_episode=lambda i: progress.advance(task),
+                                      num_envs=num_envs, threads=threads)
         path = save_dataset(dataset, out)
     except (ConfigError, DatasetError, ValueError, OSError) as error:
         _fail(error)
@@ -329,6 +340,8 @@ def train_command(
     seed: int = typer.Option(0, "--seed", help="Run seed."),
     out: str = typer.Option(..., "--out", "-o", help="Run folder: config, metrics.jsonl, summary.json, checkpoint.pt."),
     num_envs: int = typer.Option(None, "--num-envs", help="Worlds stepped together (default: the core count)."),
+    threads: int = typer.Option(None, "--threads", min=1,
+                                help="Rollout worker processes, training and evaluation (default 1: this process)."),
     eval_every: int = typer.Option(10_000, "--eval-every", help="Env steps between evaluations and checkpoints."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its checkpoint."),
     force: bool = typer.Option(False, "--force", help="Replace the run already in --out (its checkpoint, metrics and summary)."),
@@ -360,6 +373,8 @@ def train_command(
         run_cfg = {"steps": steps, "seed": seed, "eval_every": eval_every, **run_over}
         if num_envs is not None:
             run_cfg["num_envs"] = num_envs
+        if threads is not None:
+            run_cfg["threads"] = threads
         callbacks = [RichProgress(f"{algo} {scenario} n={agents}", console=console)] if progress else []
         replays = None
         if record_every:
@@ -370,22 +385,82 @@ def train_command(
             callbacks.append(replays)
         runner = Runner(lambda i: adapt_env(algo, make_env(scenario, n_agents=agents, seed=seed, **env_over))[0], algo,
                         run_cfg, learner_over, out=out, callbacks=callbacks, resume=resume,
-                        meta={"world": scenario.removesuffix("_v0"), "n_agents": agents, **adapted}, force=force)
+                        meta={"world": scenario.removesuffix("_v0"), "n_agents": agents, "env": env_over, **adapted},
+                        force=force)
         summary = runner.run()
     except (ConfigError, CheckpointError, RunFolderError) as error:
         _fail(error)
     except RunError as error:
         _fail(RuntimeError(f"run stopped: {error}"), code=1)
     table = Table(title=f"{algo} on {scenario}, {agents} robots, {summary['env_steps']} env steps (seed {seed})")
-    for key in ("tsr", "acr", "ce", "cs", "intent_accuracy", "env_steps_per_s"):
+    keys = ("tsr", "tsr_sampled", "acr", "acr_sampled", "ce", "cs", "intent_accuracy", "env_steps_per_s")
+    for key in keys:
         table.add_column(key, justify="right")
-    table.add_row(*("n/a" if summary[k] is None else f"{summary[k]:.3g}" for k in
-                    ("tsr", "acr", "ce", "cs", "intent_accuracy", "env_steps_per_s")))
+    table.add_row(*("n/a" if summary.get(k) is None else f"{summary[k]:.3g}" for k in keys))
     console.print(table)
     console.print(f"results in {out} (checkpoint {summary['checkpoint']})")
     if replays is not None and replays.written:
         console.print(f"evaluation replays: {', '.join(map(str, replays.written))}")
         console.print(f"open one with: iso-mj replay {replays.written[-1]}")
+
+
+@app.command("eval")
+def eval_command(
+    checkpoint: str = typer.Option(..., "--checkpoint", "-c", help="A run's checkpoint.pt (or its run folder)."),
+    noise: str = typer.Option("0", "--noise", help="Comma-separated observation-noise sigmas, e.g. 0,0.05,0.1,0.2,0.3."),
+    episodes: int = typer.Option(20, "--episodes", "-e", min=1, help="Episodes per sigma (the same seeds for each)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the first episode (episode k uses seed + k), and of the noise."),
+    num_envs: int = typer.Option(1, "--num-envs", min=1, help="Worlds stepped together."),
+    threads: int = typer.Option(1, "--threads", min=1, help="Rollout worker processes (1: this process)."),
+    out: str = typer.Option(None, "--out", "-o", help="Folder for noise.json and noise.png (default: the checkpoint's folder)."),
+    scenario: str = typer.Option(None, "--scenario", help="World (default: the one the checkpoint was trained on)."),
+    agents: int = typer.Option(None, "--agents", "-n", help="Robots (default: the checkpoint's)."),
+    overrides: list[str] = typer.Option(None, "--set", help="World config override key=value (repeatable)."),
+) -> None:
+    """Evaluate a checkpoint, greedy and sampled, under observation noise (ObservationNoise):
+    a table here, noise.json and a PNG of TSR and ACR against sigma."""
+    from pathlib import Path
+
+    from iso_mj.config import ConfigError
+    from iso_mj.experiment.checkpoints import CheckpointError
+    from iso_mj.experiment.evaluation import PAPER_NOISE_CLAIM, noise_sweep, write_noise_report
+
+    try:
+        sigmas = [float(x) for x in noise.split(",") if x.strip()]
+    except ValueError:
+        _fail(ValueError(f"--noise {noise!r}: expected comma-separated numbers, e.g. 0,0.05,0.1"))
+    ck = Path(checkpoint)
+    folder = Path(out) if out else (ck if ck.is_dir() else ck.parent)
+    if not folder.is_dir():
+        _fail(FileNotFoundError(f"cannot write the report: folder {folder} does not exist"))
+    try:
+        with Progress(TextColumn(f"eval {checkpoint}"), BarColumn(), MofNCompleteColumn(), TextColumn("episodes"),
+                      TimeElapsedColumn(), console=console, transient=True) as progress:
+            task = progress.add_task("episodes", total=2 * episodes * len(sigmas))
+            result = noise_sweep(str(checkpoint), sigmas, episodes, seed, num_envs=num_envs, threads=threads,
+                                 world=scenario, n_agents=agents, overrides=parse_overrides(overrides),
+                                 on_episode=lambda: progress.advance(task))
+        write_noise_report(result, folder / "noise.json", folder / "noise.png")
+    except (ConfigError, CheckpointError, ValueError, OSError) as error:
+        _fail(error)
+
+    def fmt(x, spec=".3f"):
+        return "n/a" if x is None else format(x, spec)
+
+    table = Table(title=f"{result['world']} n={result['n_agents']}: {episodes} episodes per σ (seeds {seed}..{seed + episodes - 1}); "
+                        "TSR = greedy actions (the headline), sampled beside it")
+    for column in ("σ", "TSR", "TSR sampled", "ACR", "ACR sampled", "TSR drop %", "TSR drop % sampled"):
+        table.add_column(column, justify="right")
+    for r in result["rows"]:
+        table.add_row(f"{r['sigma']:g}", fmt(r["tsr"]), fmt(r["tsr_sampled"]), fmt(r["acr"], ".1f"), fmt(r["acr_sampled"], ".1f"),
+                      fmt(r["tsr_drop_percent"], ".1f"), fmt(r["tsr_drop_percent_sampled"], ".1f"))
+    console.print(table)
+    at = next((r for r in result["rows"] if r["sigma"] == PAPER_NOISE_CLAIM["sigma"]), None)
+    if at is not None:
+        console.print(f"paper: σ = {PAPER_NOISE_CLAIM['sigma']} costs {PAPER_NOISE_CLAIM['tsr_drop_percent']}% TSR; "
+                      f"here: {fmt(at['tsr_drop_percent'], '.1f')} % (greedy), {fmt(at['tsr_drop_percent_sampled'], '.1f')} % (sampled)"
+                      " (n/a: no success at σ = 0 to lose)")
+    console.print(f"wrote {folder / 'noise.json'} and {folder / 'noise.png'}")
 
 
 @app.command("ablate")
