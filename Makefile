@@ -34,7 +34,7 @@ $(VENV)/.installed: $(LOCK) pyproject.toml
 demo: setup
 	$(BIN)/iso-mj env navigation --agents 4 --episodes 5 --policy heuristic
 	$(BIN)/iso-mj train --scenario navigation --agents 4 --steps 2000 --eval-every 1000 \
-		--record-every 2 --seed 0 --out runs/demo --set run.eval_episodes=3
+		--record-every 2 --seed 0 --out runs/demo --force --set run.eval_episodes=3
 
 test: setup
 	$(BIN)/python -m pytest

@@ -13,6 +13,7 @@ percentile, where there are >= 2 seeds).
     .venv/bin/python tools/bench_learning.py --algos iso_magcg --steps 40000   # ISO-MAGCG (BENCH_LEARNER below)
     .venv/bin/python tools/bench_learning.py --world defense --n 8 --algos mappo --seeds 0
     .venv/bin/python tools/bench_learning.py --aggregate-only                # re-read the runs, redraw
+    .venv/bin/python tools/bench_learning.py --cost                          # time per act / update only
 
 Every (learner, seed) runs in its own process (``--jobs`` at a time; 1 by default on a
 shared 2-core machine).  Writes under ``--out`` (results/bench_learning):
@@ -47,9 +48,10 @@ sys.path.insert(0, str(ROOT))
 BENCH_LEARNER: dict[str, dict] = {
     "mappo": {},  # Table 6 / MAPPO-code defaults (iso_mj/learners/mappo.py)
     "ippo": {},
-    # ISO-MAGCG: full-size Table 5 nets cost ~110-200 ms per update on the 2-core machine, so
-    # smaller nets at one update of batch 128 per 4 env steps (issue 6's benchmark settings).
-    "iso_magcg": {"update_every": 4.0, "learning_starts": 2000, "batch_size": 128, "actor_hidden": [128, 64],
+    "iso_magcg": {},  # the on-policy default: Table 5 nets on MAPPO's PPO (iso_mj/learners/iso_magcg.py)
+    # Algorithm 1's replay core: full-size Table 5 nets cost ~110-200 ms per update on the 2-core
+    # machine, so smaller nets at one update of batch 128 per 4 env steps (issue 6's settings).
+    "iso_magcg_replay": {"update_every": 4.0, "learning_starts": 2000, "batch_size": 128, "actor_hidden": [128, 64],
                   "critic_hidden": [128, 64], "gain_hidden": 64, "gain_layers": 1, "entropy_coef": 0.05},
 }
 # Per-world env settings: navigation uses the potential-based progress shaping (Ng et al. 1999).
@@ -124,9 +126,73 @@ def run_one(args, algo: str, seed: int, folder: Path) -> None:
     rec = Recorder()
     t0 = time.time()
     summary = train(factory, algo, {**st["run"], "seed": seed}, st["learners"][algo], out=folder,
-                    callbacks=[rec], meta={"world": args.world, "n_agents": args.n})
+                    callbacks=[rec], meta={"world": args.world, "n_agents": args.n}, force=True)
     (folder / "train_episodes.json").write_text(json.dumps({"wall_s": time.time() - t0, "episodes": rec.episodes,
                                                             "columns": ["env_steps", "return", "success"]}))
+
+
+# ---------------------------------------------------------------------------
+# Cost of the learner's calls (--cost)
+# ---------------------------------------------------------------------------
+
+
+def cost(args) -> dict:
+    """Time per call of act (all B worlds at once), observe and update inside a real training
+    run through the runner, beside the bare actor forward pass, in one process."""
+    import torch
+
+    torch.set_num_threads(1)
+    from iso_mj.envs import make_env
+    from iso_mj.experiment.runner import Runner
+
+    st = settings(args)
+    out = {"world": args.world, "n_agents": args.n, "versions": versions(), "run": st["run"]}
+    for algo in args.algos:
+        B = args.num_envs
+        steps = 3 * B * st["learners"][algo].get("rollout_length", 256) if algo in ("mappo", "ippo") else 4000
+        runner = Runner(lambda i: make_env(args.world, n_agents=args.n, **st["env"]), algo,
+                        {**st["run"], "steps": steps, "eval_every": 10 * steps, "eval_episodes": 1},
+                        st["learners"][algo])
+        learner = runner.learner
+        times = {"act": [], "observe": [], "update": []}
+        real = {k: getattr(learner, k) for k in times}
+        probe: dict = {}
+
+        def timed(name):
+            def call(*a, **kw):
+                t = time.perf_counter()
+                r = real[name](*a, **kw)
+                dt = time.perf_counter() - t
+                if name == "act" and a[0].shape[0] == B and kw.get("explore", a[2] if len(a) > 2 else True):
+                    times["act"].append(dt)
+                    probe.setdefault("obs", a[0])
+                elif name == "update" and r:
+                    times["update"].append(dt)
+                elif name == "observe":
+                    times["observe"].append(dt)
+                return r
+            return call
+
+        for k in times:
+            setattr(learner, k, timed(k))
+        summary = runner.run()
+        row = {"num_envs": B, "env_steps": summary["env_steps"], "train_env_steps_per_s": summary["env_steps_per_s"],
+               "act_us": 1e6 * float(np.median(times["act"])), "observe_us": 1e6 * float(np.median(times["observe"])),
+               "updates": len(times["update"]), "update_ms": 1e3 * float(np.mean(times["update"])) if times["update"] else None}
+        if times["update"]:
+            row["update_us_per_env_step"] = 1e6 * float(np.sum(times["update"])) / summary["env_steps"]
+        if hasattr(learner, "_actor_in") and "obs" in probe:
+            with torch.no_grad():
+                x = learner._actor_in(torch.as_tensor(probe["obs"]))
+                for _ in range(100):
+                    learner.actor(x)
+                t = time.perf_counter()
+                for _ in range(2000):
+                    learner.actor(x)
+                row["actor_forward_us"] = 1e6 * (time.perf_counter() - t) / 2000
+        out[algo] = row
+        print(f"{algo}: " + ", ".join(f"{k} {v:,.1f}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
+    return out
 
 
 # ---------------------------------------------------------------------------
@@ -242,6 +308,7 @@ def main() -> int:
                     help="where IPPO's R_indep goes (<root>/independent/<world>_n<n>.json)")
     ap.add_argument("--set", action="append", default=[], help="learner key=value or env.key=value (YAML value)")
     ap.add_argument("--aggregate-only", action="store_true", help="only re-read finished runs and redraw")
+    ap.add_argument("--cost", action="store_true", help="only time act / observe / update (no training)")
     ap.add_argument("--child", help=argparse.SUPPRESS)  # "algo:seed": run one, in this process
     args = ap.parse_args()
     base = Path(args.out) / f"{args.world}_n{args.n}"
@@ -249,6 +316,12 @@ def main() -> int:
     if args.child:
         algo, seed = args.child.split(":")
         run_one(args, algo, int(seed), base / algo / f"seed_{seed}")
+        return 0
+
+    if args.cost:
+        base.mkdir(parents=True, exist_ok=True)
+        (base / "cost.json").write_text(json.dumps(cost(args), indent=2) + "\n")
+        print(f"details: {base / 'cost.json'}")
         return 0
 
     st = settings(args)
@@ -259,7 +332,7 @@ def main() -> int:
         from iso_mj.experiment.runner import train
 
         rnd = train(lambda i: make_env(args.world, n_agents=args.n, **st["env"]), "random",
-                    {**st["run"], "steps": 1, "eval_every": 1, "seed": 0}, out=base / "random")
+                    {**st["run"], "steps": 1, "eval_every": 1, "seed": 0}, out=base / "random", force=True)
         print(f"random policy: TSR {rnd['tsr']}, ACR {rnd['acr']:.1f} on {args.eval_episodes} episodes")
         jobs = [(a, s) for a in args.algos for s in args.seeds]
         passthrough = [x for x in sys.argv[1:]]
