@@ -228,14 +228,17 @@ def read_run(folder: Path, window: int) -> dict | None:
         recent = [s for step, _, s in episodes if step <= e["env_steps"] and s is not None][-window:]
         train_curve.append(float(np.mean(recent)) if recent else None)
     hit = next((e["env_steps"] for e in evals if (e["tsr"] or 0) >= THRESHOLD), None)
+    hit_sampled = next((e["env_steps"] for e in evals if (e.get("tsr_sampled") or 0) >= THRESHOLD), None)
     hit_train = next((e["env_steps"] for e, t in zip(evals, train_curve) if (t or 0) >= THRESHOLD), None)
     return {
         "final_tsr": summary["tsr"], "final_acr": summary["acr"], "best_tsr": max((e["tsr"] or 0) for e in evals),
+        "final_tsr_sampled": summary.get("tsr_sampled"), "final_acr_sampled": summary.get("acr_sampled"),
         "final_train_tsr": train_curve[-1] if train_curve else None,
-        "steps_to_threshold": hit, "steps_to_threshold_train": hit_train,
+        "steps_to_threshold": hit, "steps_to_threshold_sampled": hit_sampled, "steps_to_threshold_train": hit_train,
         "env_steps": summary["env_steps"], "env_steps_per_s": summary["env_steps_per_s"], "updates": summary["updates"],
         "wall_s": eps.get("wall_s"),
         "curve": [{"env_steps": e["env_steps"], "tsr": e["tsr"], "acr": e["acr"], "train_tsr": t,
+                   "tsr_sampled": e.get("tsr_sampled"), "acr_sampled": e.get("acr_sampled"),
                    "entropy": e.get("actor/entropy"), "explained_variance": e.get("critic/explained_variance")}
                   for e, t in zip(evals, train_curve)],
     }
@@ -244,9 +247,17 @@ def read_run(folder: Path, window: int) -> dict | None:
 def aggregate(runs: dict[int, dict], steps: int) -> dict:
     finals = [r["final_tsr"] for r in runs.values()]
     hits = [r["steps_to_threshold"] for r in runs.values()]
+    hits_s = [r["steps_to_threshold_sampled"] for r in runs.values()]
+    sampled = [r["final_tsr_sampled"] for r in runs.values() if r["final_tsr_sampled"] is not None]
     return {
         "seeds": sorted(runs),
         "passed": [s for s, r in runs.items() if r["steps_to_threshold"] is not None and r["steps_to_threshold"] <= steps],
+        "passed_sampled": [s for s, r in runs.items()
+                           if r["steps_to_threshold_sampled"] is not None and r["steps_to_threshold_sampled"] <= steps],
+        "final_tsr_sampled_mean": float(np.mean(sampled)) if sampled else None,
+        "final_tsr_sampled_ci95": interval(sampled),
+        "steps_to_threshold_sampled_mean": float(np.mean(hits_s)) if all(h is not None for h in hits_s) else None,
+        "steps_to_threshold_sampled_ci95": interval(hits_s) if all(h is not None for h in hits_s) else None,
         "final_tsr_mean": float(np.mean(finals)), "final_tsr_ci95": interval(finals),
         "final_train_tsr_mean": float(np.mean([r["final_train_tsr"] or 0 for r in runs.values()])),
         "final_acr_mean": float(np.mean([r["final_acr"] for r in runs.values()])),
@@ -266,22 +277,23 @@ def plot(path: Path, title: str, results: dict, random: dict | None) -> None:
     except ImportError:
         print("matplotlib missing: no curves.png")
         return
-    fig, axes = plt.subplots(1, 3, figsize=(16, 4.2))
+    fig, axes = plt.subplots(1, 4, figsize=(20, 4.2))
     colors = {"mappo": "tab:blue", "ippo": "tab:orange", "iso_magcg": "tab:green"}
     for algo, runs in results.items():
         for i, (seed, r) in enumerate(sorted(runs.items())):
             xs = [c["env_steps"] for c in r["curve"]]
             kw = dict(color=colors.get(algo), alpha=0.8, lw=1.2, label=algo if i == 0 else None)
             axes[0].plot(xs, [c["tsr"] for c in r["curve"]], **kw)
-            axes[1].plot(xs, [np.nan if c["train_tsr"] is None else c["train_tsr"] for c in r["curve"]], **kw)
-            axes[2].plot(xs, [c["acr"] for c in r["curve"]], **kw)
-    for ax in axes[:2]:
+            axes[1].plot(xs, [np.nan if c.get("tsr_sampled") is None else c["tsr_sampled"] for c in r["curve"]], **kw)
+            axes[2].plot(xs, [np.nan if c["train_tsr"] is None else c["train_tsr"] for c in r["curve"]], **kw)
+            axes[3].plot(xs, [c["acr"] for c in r["curve"]], **kw)
+    for ax in axes[:3]:
         ax.axhline(THRESHOLD, color="r", ls=":", lw=1, label=f"TSR {THRESHOLD}")
     if random:
         axes[0].axhline(random["tsr"] or 0, color="k", ls="--", lw=1, label="random")
-        axes[2].axhline(random["acr"], color="k", ls="--", lw=1, label="random")
-    for ax, t in zip(axes, ("evaluation TSR (greedy)", "training TSR (sampled, recent episodes)",
-                            "evaluation return (ACR)")):
+        axes[3].axhline(random["acr"], color="k", ls="--", lw=1, label="random")
+    for ax, t in zip(axes, ("evaluation TSR, greedy (headline)", "evaluation TSR, sampled actions",
+                            "training TSR (sampled, recent episodes)", "evaluation return (ACR, greedy)")):
         ax.set_title(t)
         ax.set_xlabel("env steps")
         ax.legend(fontsize=8)
@@ -298,7 +310,7 @@ def main() -> int:
     ap.add_argument("--n", type=int, default=4)
     ap.add_argument("--steps", type=int, default=400_000)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--eval-every", type=int, default=20_000)
+    ap.add_argument("--eval-every", type=int, default=40_000)
     ap.add_argument("--eval-episodes", type=int, default=20)
     ap.add_argument("--num-envs", type=int, default=8)
     ap.add_argument("--window", type=int, default=50, help="training episodes in the training TSR")
@@ -354,17 +366,20 @@ def main() -> int:
                 results.setdefault(algo, {})[seed] = r
     agg = {a: aggregate(runs, args.steps) for a, runs in results.items()}
 
-    print(f"\n{'algo':>9} {'seed':>4} {'eval TSR':>8} {'best':>5} {'train TSR':>9} {'ACR':>8} {'steps to 0.9':>12} "
-          f"{'steps/s':>8} {'wall s':>7}")
+    print(f"\n{'algo':>9} {'seed':>4} {'eval TSR':>8} {'best':>5} {'sampled':>7} {'train TSR':>9} {'ACR':>8} "
+          f"{'to 0.9':>8} {'sampled':>8} {'steps/s':>8} {'wall s':>7}")
     for algo, runs in results.items():
         for seed, r in sorted(runs.items()):
             hit = r["steps_to_threshold"]
-            print(f"{algo:>9} {seed:>4} {r['final_tsr']:8.2f} {r['best_tsr']:5.2f} {r['final_train_tsr'] or float('nan'):9.2f} "
-                  f"{r['final_acr']:8.1f} {hit if hit is not None else 'never':>12} {r['env_steps_per_s']:8.0f} "
-                  f"{r['wall_s'] or float('nan'):7.0f}")
+            hs = r["steps_to_threshold_sampled"]
+            print(f"{algo:>9} {seed:>4} {r['final_tsr']:8.2f} {r['best_tsr']:5.2f} {r['final_tsr_sampled'] or float('nan'):7.2f} "
+                  f"{r['final_train_tsr'] or float('nan'):9.2f} {r['final_acr']:8.1f} {hit if hit is not None else 'never':>8} "
+                  f"{hs if hs is not None else 'never':>8} {r['env_steps_per_s']:8.0f} {r['wall_s'] or float('nan'):7.0f}")
         a = agg[algo]
         print(f"{algo:>9}  all: final TSR {a['final_tsr_mean']:.2f} {a['final_tsr_ci95']}; steps to {THRESHOLD}: "
-              f"{a['steps_to_threshold_mean']} {a['steps_to_threshold_ci95']}; passed {len(a['passed'])}/{len(runs)}")
+              f"{a['steps_to_threshold_mean']} {a['steps_to_threshold_ci95']}; passed {len(a['passed'])}/{len(runs)} greedy, "
+              f"{len(a['passed_sampled'])}/{len(runs)} sampled (final sampled TSR {a['final_tsr_sampled_mean']} "
+              f"{a['final_tsr_sampled_ci95']})")
 
     if "ippo" in results:  # R_indep for CE: the mean IPPO evaluation result over seeds
         path = Path(args.independent_root) / "independent" / f"{args.world}_n{args.n}.json"
@@ -383,7 +398,7 @@ def main() -> int:
     title = f"{args.world} n={args.n}, {args.steps:,} env steps, env {st['env']}"
     plot(base / "curves.png", title, results, random)
     (base / "bench.json").write_text(json.dumps({
-        "settings": st, "threshold": THRESHOLD, "criterion": f"greedy evaluation TSR >= {THRESHOLD} within {args.steps} env steps",
+        "settings": st, "threshold": THRESHOLD, "criterion": f"greedy evaluation TSR >= {THRESHOLD} within {args.steps} env steps (headline); sampled actions beside it",
         "versions": versions(), "random": random, "aggregate": agg,
         "results": {a: {str(s): r for s, r in runs.items()} for a, runs in results.items()},
     }, indent=2) + "\n")
