@@ -203,6 +203,9 @@ _MODULES: dict[str, str] = {"iso_magcg": "iso_mj.learners.iso_magcg",
 _MODULES.update({"qmix": "iso_mj.learners.qmix", "qtran": "iso_mj.learners.qtran",
                  "maddpg": "iso_mj.learners.maddpg", "coma": "iso_mj.learners.coma"})
 
+# The baselines of issue 14 (MAT, ROMA)
+_MODULES.update({"mat": "iso_mj.learners.mat", "roma": "iso_mj.learners.roma"})
+
 
 def register(name: str, config_cls: type[LearnerConfig]) -> Callable[[type[Learner]], type[Learner]]:
     """Class decorator: ``@register("iso_magcg", ISOMAGCGConfig)``."""

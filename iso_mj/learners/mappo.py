@@ -353,6 +353,11 @@ class MAPPO(Learner):
     def _after_ppo(self, t: dict[str, Tensor], returns: Tensor, out: dict[str, float]) -> None:
         """Called once after the PPO epochs with the rollout's returns (T, B, N); adds metrics to ``out``."""
 
+    def _minibatches(self, sel: Tensor, n_mb: int) -> list[Tensor]:
+        """One epoch's minibatches: index tensors into the flattened agent-steps in play (``sel``:
+        (T * B * N,) bool over all slots); MAPPO: a random split of them (MAT keeps teams whole)."""
+        return list(torch.randperm(int(sel.sum()), generator=self.gen).tensor_split(n_mb))
+
     def _ppo(self, data: dict[str, np.ndarray]) -> dict[str, float]:
         cfg = self.config
         t = {k: torch.as_tensor(v) for k, v in data.items()}
@@ -399,8 +404,7 @@ class MAPPO(Learner):
                "actor/clip_fraction": 0.0, "grad_norm/actor": 0.0, "grad_norm/critic": 0.0}
         steps = 0
         for _ in range(cfg.epochs):
-            perm = torch.randperm(M, generator=self.gen)
-            for mb in perm.tensor_split(n_mb):
+            for mb in self._minibatches(sel, n_mb):
                 dist = self._dist(xa[mb])
                 logp = self._logp(dist, acts[mb])
                 entropy = dist.entropy()
