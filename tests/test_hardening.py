@@ -171,6 +171,32 @@ def test_off_screen_record_and_replay_open_no_socket(tmp_path):
         assert not calls, calls
 
 
+@pytest.mark.skipif(shutil.which("strace") is None or shutil.which("rerun", path=str(Path(sys.executable).parent)) is None,
+                    reason="needs strace and the rerun binary")
+def test_the_real_viewer_listens_on_localhost_only_and_records_no_analytics(tmp_path, monkeypatch):
+    """Rerun's own viewer (headless: no display here), started as `iso-mj replay` starts it."""
+    from iso_mj.viz import rerun as viz
+
+    replay = tmp_path / "r.rrd"
+    env = {**os.environ, "DISPLAY": "", "WAYLAND_DISPLAY": "", "RERUN": "on"}
+    subprocess.run([sys.executable, "-m", "iso_mj", "record", "-s", "navigation", "-n", "2", "-e", "1",
+                    "--set", "max_steps=3", "--out", str(replay)], cwd=ROOT, env=env, check=True, capture_output=True)
+    monkeypatch.setenv("DISPLAY", ":0")
+    command = viz.viewer_command(replay)
+    home = tmp_path / "viewer"
+    log = tmp_path / "strace.log"
+    try:
+        subprocess.run(["strace", "-f", "-qq", "-e", "trace=connect,bind,sendto", "-o", str(log),
+                        command[0], "--headless", "--port", "auto", *command[1:]],
+                       env=viz.viewer_env(home), capture_output=True, timeout=20)
+    except subprocess.TimeoutExpired:  # a viewer that renders keeps running: what it did so far counts
+        pass
+    calls = [line for line in log.read_text().splitlines() if "AF_INET" in line]
+    assert any("bind(" in line for line in calls), "the viewer did not get as far as listening"
+    assert all('inet_addr("127.0.0.1")' in line for line in calls), calls  # no DNS, nothing beyond localhost
+    assert not list(home.rglob("analytics/*.json")), "an analytics event was recorded"
+
+
 # --------------------------------------------------------------------------- physics that fails loudly
 
 

@@ -179,6 +179,13 @@ class World:
 
     def __post_init__(self) -> None:
         self._warnings = self.data.warning.number  # a live view of MuJoCo's warning counters
+        # The robots' (x, y) as a live strided view of data.xpos when their body ids are evenly
+        # spaced (they are: robots are attached in order), else None to index each time.
+        ids = self.robot_body_ids
+        self._robot_xy: np.ndarray | None = None
+        step = int(ids[1] - ids[0]) if len(ids) > 1 else 1
+        if len(ids) and step > 0 and np.array_equal(ids, ids[0] + step * np.arange(len(ids))):
+            self._robot_xy = self.data.xpos[int(ids[0]) : int(ids[-1]) + 1 : step, :2]
 
     @property
     def n_robots(self) -> int:
@@ -196,26 +203,27 @@ class World:
         MuJoCo silently reset the state; mjWARN_CONTACTFULL: contacts were dropped; ...), the
         state is not finite, or a robot's centre is beyond the walls' outer face.
 
-        Three vectorised reads, a few microseconds: cheap enough for every env step (not per
-        substep; MuJoCo's counters and a non-finite state persist, so nothing is missed)."""
-        data = self.data
-        if self._warnings.any():
+        Once per env step, not per substep (MuJoCo's warning counters persist until a reset,
+        so nothing is missed): MuJoCo's own mj_checkPos / mj_checkVel on the final state (a
+        NaN, inf or huge value sets mjWARN_BADQPOS / BADQVEL, as it does at every substep),
+        one read of the warning counters and one vectorised bound on the robots' positions;
+        about 10 us in all (measured in tools-free micro-timings on this 2-core machine)."""
+        mujoco.mj_checkPos(self.model, self.data)
+        mujoco.mj_checkVel(self.model, self.data)
+        if any(self._warnings.tolist()):
             code = int(np.flatnonzero(self._warnings)[0])
             name = mujoco.mjtWarning(code).name
-            info = int(data.warning[code].lastinfo)
+            info = int(self.data.warning[code].lastinfo)
             raise PhysicsError(name, f"at DOF {info}" if name.startswith("mjWARN_BADQ") else f"MuJoCo's info {info}")
-        if not np.isfinite(data.qpos.sum() + data.qvel.sum()):
-            bad = np.flatnonzero(~np.isfinite(data.qpos))
-            what = f"qpos[{int(bad[0])}] = {data.qpos[bad[0]]}" if len(bad) else "qvel is not finite"
-            raise PhysicsError("non-finite state", what)
-        if self.robot_bound < np.inf:
-            xy = np.abs(data.xpos[self.robot_body_ids, :2])
-            if xy.max() > self.robot_bound:
-                i = int(np.argmax(xy.max(axis=1)))
+        if self.robot_bound < np.inf and len(self.robot_body_ids):
+            xy = self._robot_xy if self._robot_xy is not None else self.data.xpos[self.robot_body_ids, :2]
+            if max(xy.max(), -xy.min()) > self.robot_bound:
+                xy = self.data.xpos[self.robot_body_ids, :2]
+                i = int(np.argmax(np.abs(xy).max(axis=1)))
                 raise PhysicsError(
                     "robot outside the arena",
-                    f"{self.robot_names[i]} at ({data.xpos[self.robot_body_ids[i], 0]:.2f}, "
-                    f"{data.xpos[self.robot_body_ids[i], 1]:.2f}) m, beyond the walls at +-{self.robot_bound:.2f} m",
+                    f"{self.robot_names[i]} at ({xy[i, 0]:.2f}, {xy[i, 1]:.2f}) m, beyond the walls at "
+                    f"+-{self.robot_bound:.2f} m",
                 )
 
     def contacts(self) -> ContactPairs:
