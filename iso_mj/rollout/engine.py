@@ -410,8 +410,12 @@ class Rollout:
                 records.update({a + j: r for j, r in o[11].items()})
                 raw_all.update({a + j: r for j, r in o[12].items()})
             env_s = sum(o[13] for o in outs)
-        # copies: a chunk in this process keeps (and overwrites) its own arrays
-        self.obs, self.masks, self.labels, self.state = obs_n.copy(), masks_n.copy(), labels_n.copy(), next_state.copy()
+        # copies where a reset would otherwise write into this batch's arrays (next_state) or
+        # where a chunk in this process overwrites in place (masks, labels); obs_n is new
+        self.obs, self.state = obs_n, next_state.copy()
+        if self._chunks:
+            masks_n, labels_n = masks_n.copy(), labels_n.copy()
+        self.masks, self.labels = masks_n, labels_n
         self.stats.steps += int(active.sum())
         self.stats.env_seconds += env_s
         self.starts = np.zeros(self.K, bool)

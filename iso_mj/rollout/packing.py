@@ -116,14 +116,20 @@ class WorldSlot:
         self._cache = (keys, idx)
         return idx
 
-    def _pack_obs(self, obs: dict, out: np.ndarray) -> np.ndarray | slice:
-        """Write `obs` into `out` (N, d), zeros elsewhere; returns the rows written."""
-        out[:] = 0.0
+    def _pack_obs(self, obs: dict, out: np.ndarray, zeroed: bool = False) -> None:
+        """Write `obs` into `out` (N, d), zeros elsewhere (`zeroed`: `out` is zeros already)."""
         if not obs:
-            return self._all[:0]
-        rows = self._rows(tuple(obs))
-        out[rows] = np.stack(list(obs.values())).reshape(len(obs), -1)
-        return rows
+            if not zeroed:
+                out[:] = 0.0
+            return
+        keys = tuple(obs)
+        values = np.array(list(obs.values()))
+        if keys == self.agents:  # the whole team, in order: one copy
+            out[:] = values.reshape(self._n, -1)
+            return
+        if not zeroed:
+            out[:] = 0.0
+        out[self._rows(keys)] = values.reshape(len(keys), -1)
 
     def _pack_labels(self, infos: dict | None, out: np.ndarray) -> None:
         out[:] = -1
@@ -134,18 +140,21 @@ class WorldSlot:
 
     def _state(self, obs_row: np.ndarray, out: np.ndarray) -> None:
         if self.layout.use_state:
-            out[:] = np.asarray(self.env.state(), np.float32).reshape(-1)
+            state = self.env.state()
+            out[:] = state if getattr(state, "ndim", 0) == 1 else np.asarray(state).reshape(-1)
         else:
             out[:] = obs_row.reshape(-1)
 
-    def _mask(self, out: np.ndarray) -> None:
+    def _mask(self, out: np.ndarray) -> bool:
+        """Write the in-play mask; True when the whole team plays."""
         live = self.env.agents
         if len(live) == self._n:
             out[:] = True
-        else:
-            out[:] = False
-            if live:
-                out[self._rows(tuple(live))] = True
+            return True
+        out[:] = False
+        if live:
+            out[self._rows(tuple(live))] = True
+        return False
 
     # ------------------------------------------------------------------ episodes
 
@@ -167,7 +176,8 @@ class WorldSlot:
              labels: np.ndarray) -> tuple[bool, bool, dict | None, tuple | None]:
         """One env step.  `action_row` (N, ...) in env units, or None to ask the slot's env policy
         (whose dict goes to env.step untouched and is packed into `out_actions`).  Writes the
-        outcome rows; `mask` and `labels` become those of the next instant.
+        outcome rows (`out_actions`, `next_obs`, `rewards`, `terminated`, `next_state` are zeros
+        on entry); `mask` and `labels` become those of the next instant.
 
         Returns (truncated, done, episode record or None, (reward dict, infos dict) or None).
         """
@@ -175,7 +185,6 @@ class WorldSlot:
         live = tuple(env.agents)
         if action_row is None:
             act = self.env_policy(env)
-            out_actions[:] = 0
             if act:
                 values = np.asarray(list(act.values()))
                 out_actions[self._rows(tuple(act))] = values.reshape(len(act), *out_actions.shape[1:])
@@ -191,8 +200,6 @@ class WorldSlot:
                 raise
             # The physics failed (the env ended the episode, see envs/base.py): a cut with
             # nothing to learn from; the caller keeps the pre-step rows as the next ones.
-            rewards[:] = 0.0
-            terminated[:] = False
             mask[:] = False
             labels[:] = -1
             self.ep_len += 1
@@ -200,14 +207,13 @@ class WorldSlot:
             return True, True, record, ({}, {}) if self.keep_infos else None
         self.env_seconds += time.perf_counter() - t0
         infos = infos or {}
-        self._pack_obs(ob, next_obs)
-        rewards[:] = 0.0
-        terminated[:] = False
+        self._pack_obs(ob, next_obs, zeroed=True)
         if rew:
-            rewards[self._rows(tuple(rew))] = np.fromiter(rew.values(), np.float64, len(rew))
+            values = list(rew.values())
+            rewards[self._rows(tuple(rew))] = values
+            self.ep_return += sum(values)
         if term:
-            terminated[self._rows(tuple(term))] = np.fromiter(term.values(), bool, len(term))
-        self.ep_return += float(rewards.sum())
+            terminated[self._rows(tuple(term))] = list(term.values())
         self.ep_len += 1
         truncated = any(trunc.values()) if trunc else False
         done = not env.agents or (self.max_len is not None and self.ep_len >= self.max_len)
@@ -216,9 +222,9 @@ class WorldSlot:
             was[self._rows(live)] = True
             truncated = not terminated[was].all()  # cut with agents still in play
         self._state(next_obs, next_state)
-        self._mask(mask)
+        full = self._mask(mask)
         self._pack_labels(infos, labels)
-        if not mask.all():
+        if not full:
             labels[~mask] = -1
         record = self.episode_record() if done else None
         raw = (rew, infos) if self.keep_infos else None

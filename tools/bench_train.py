@@ -1,0 +1,122 @@
+"""Training throughput through the one rollout layer, measured side by side in one run.
+
+    python tools/bench_train.py                       # navigation n = 4 and n = 20, T = 1 and 2
+    python tools/bench_train.py --agents 4 --threads 1 2 --repeats 3
+
+For each (n, T) it times, in interleaved rounds (best of --repeats, so that a burst of load
+on the shared machine hits every figure alike):
+
+  env      the env alone: K worlds stepped by a bare loop (random actions, env.step and
+           env.state(), nothing else), one process: what the engine's overhead is measured on
+  random   `iso-mj train --algo random` (Runner + Rollout, K worlds, T workers)
+  <algo>   `iso-mj train --algo mappo` (or --algo), the same engine and worlds
+
+and prints env steps/s (training only: Runner's env_steps / train seconds, evaluation not
+counted), the learner's share as <algo> / random, and the engine's own cost per world-step
+(Rollout.step wall time less the time inside env.step, T = 1).  Goal of issue 11: MAPPO on
+navigation n = 4 at >= 3,200 env steps/s on this 2-core machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+os.environ.setdefault("MUJOCO_GL", "disable")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from iso_mj import make_env  # noqa: E402
+from iso_mj.experiment.runner import Runner  # noqa: E402
+
+
+def bare_env_steps_per_s(n: int, K: int, steps: int, seed: int = 0) -> float:
+    """K worlds stepped in a plain loop: random actions, env.step, env.state()."""
+    envs = [make_env("navigation", n_agents=n) for _ in range(K)]
+    rng = np.random.default_rng(seed)
+    for k, e in enumerate(envs):
+        e.reset(seed=seed + k)
+    done = 0
+    t0 = time.perf_counter()
+    while done < steps:
+        for k, e in enumerate(envs):
+            if not e.agents:
+                e.reset(seed=seed + done + k)
+            a = rng.integers(0, 5, size=len(e.agents))
+            e.step(dict(zip(e.agents, a)))
+            e.state()
+            done += 1
+    return done / (time.perf_counter() - t0)
+
+
+def train_steps_per_s(algo: str, n: int, K: int, T: int, steps: int, learner_cfg: dict | None = None) -> dict:
+    """One short training run (no evaluation until the end); training env steps/s and the
+    rollout's own figures."""
+    runner = Runner(lambda i: make_env("navigation", n_agents=n), algo,
+                    {"steps": steps, "num_envs": K, "threads": T, "eval_every": 10**9, "eval_episodes": 1},
+                    learner_cfg)
+    s = runner.run()
+    st = runner.rollout.stats
+    return {"steps_per_s": s["env_steps_per_s"], "rollout_s": st.seconds, "env_s": st.env_seconds,
+            "steps": st.steps, "updates": s["updates"]}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--agents", type=int, nargs="+", default=[4, 20])
+    p.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    p.add_argument("--num-envs", type=int, default=8)
+    p.add_argument("--algo", default=None, help="Learner to time (default: mappo if it exists, else random).")
+    p.add_argument("--steps", type=int, default=None, help="Env steps per timed run (default 8192 at n = 4, 4096 at n = 20).")
+    p.add_argument("--repeats", type=int, default=2)
+    p.add_argument("--json", default=None, help="Also write the figures to this JSON file.")
+    args = p.parse_args(argv)
+    torch.set_num_threads(1)
+    algo = args.algo
+    if algo is None:
+        from iso_mj.learners.base import _MODULES
+
+        algo = "mappo" if "mappo" in _MODULES else "random"
+    K = args.num_envs
+    results = []
+    for n in args.agents:
+        steps = args.steps or (8192 if n <= 4 else 4096)
+        best: dict[str, float] = {}
+        extra: dict[str, dict] = {}
+        for _ in range(args.repeats):
+            v = bare_env_steps_per_s(n, K, steps // 2)
+            best["env"] = max(best.get("env", 0.0), v)
+            for T in args.threads:
+                for name in dict.fromkeys(["random", algo]):
+                    r = train_steps_per_s(name, n, K, T, steps)
+                    key = f"{name}/T{T}"
+                    if r["steps_per_s"] > best.get(key, 0.0):
+                        best[key], extra[key] = r["steps_per_s"], r
+        for T in args.threads:
+            rnd, alg = best[f"random/T{T}"], best[f"{algo}/T{T}"]
+            e = extra[f"random/T{T}"]
+            overhead_us = (e["rollout_s"] - e["env_s"]) / e["steps"] * 1e6 if T == 1 else None
+            row = {"n": n, "K": K, "threads": T, "env_alone": best["env"], "random": rnd, algo: alg,
+                   "share_of_random": alg / rnd, "random_share_of_env": rnd / best["env"],
+                   "engine_overhead_us_per_step": overhead_us, "algo": algo}
+            results.append(row)
+            over = f"{overhead_us:.0f} us" if overhead_us is not None else "-"
+            print(f"navigation n={n:2d} K={K} T={T}: env alone {best['env']:7,.0f}/s | random {rnd:7,.0f}/s "
+                  f"({rnd / best['env']:.2f} of env alone) | {algo} {alg:7,.0f}/s ({alg / rnd:.2f} of random) | "
+                  f"engine overhead {over} per world-step", flush=True)
+    goal = next((r for r in results if r["n"] == 4 and r["algo"] == "mappo"), None)
+    if goal is not None:
+        top = max(r["mappo"] for r in results if r["n"] == 4)
+        print(f"goal: MAPPO navigation n=4 >= 3,200 env steps/s; best here {top:,.0f} ({'MET' if top >= 3200 else 'NOT MET'})")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(results, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
