@@ -49,6 +49,7 @@ def test_trains_on_every_world_and_logs_agea_weights(world, tmp_path):
     last = json.loads((tmp_path / world / "metrics.jsonl").read_text().splitlines()[-1])
     w = [last[f"agea/weight/agent_{i}"] for i in range(3)]
     assert abs(sum(w) - 1) < 1e-5 and last["agea/weight_min"] == min(w) and last["agea/weight_max"] == max(w)
+    assert 1.0 <= last["agea/effective_robots"] <= 3.0 + 1e-6
     for key in ("losses/intent", "losses/gain_value", "agea/phi", "losses/actor", "losses/critic"):
         assert np.isfinite(last[key]), key
 

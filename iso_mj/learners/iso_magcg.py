@@ -50,7 +50,8 @@ multiplied by n w_i (uniform weights give 1). ``agea=False``: w_i = 1/n.
 pi_hat (3.4.2) is an EMA of the actor's parameters (rate ``agea_beta``); the proximal term
 mu/2 ||pi_i - pi_hat_i||^2 is taken as the divergence mu/2 KL(pi_i || pi_hat_i) (the
 paper leaves the distance open) and added to the actor's loss. Every update logs
-``agea/weight/agent_i``, ``agea/weight_min``, ``agea/weight_max``, ``agea/contribution/agent_i``
+``agea/weight/agent_i``, ``agea/weight_min``, ``agea/weight_max``, ``agea/contribution/agent_i``,
+``agea/effective_robots`` (1 / sum_i w_i^2: n for uniform weights, 1 when one robot takes all)
 and the potential ``agea/phi`` = sum_i w_i V_i - mu/2 sum_i KL_i (3.4.3).
 
 Choices the paper leaves open, ours: the PPO core and its defaults (``mappo.py``); one
@@ -292,6 +293,8 @@ class ISOMAGCG(MAPPO):
         N = self.spec.n_agents
         w = self._weights
         out["agea/weight_min"], out["agea/weight_max"] = float(w.min()), float(w.max())
+        # how many robots' data the weighted policy gradient effectively uses (n when uniform)
+        out["agea/effective_robots"] = float(1.0 / (w ** 2).sum())
         for i in range(N):
             out[f"agea/weight/agent_{i}"] = float(w[i])
         if cfg.agea and hasattr(self, "_contributions"):
