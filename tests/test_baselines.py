@@ -1,5 +1,6 @@
-"""The baselines of issue 13 (QMIX, QTRAN, MADDPG, COMA): every learner on every world through
-the runner with exact resume, and one check of each learner's core rule."""
+"""The baselines of issues 13 and 14 (QMIX, QTRAN, MADDPG, COMA, MAT, ROMA): every learner on every
+world through the runner with exact resume, and one check of each core rule of issue 13's
+(MAT's and ROMA's are in test_mat_roma.py)."""
 
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ from iso_mj.learners.offpolicy import EpisodeTracker, EpsilonSchedule, StepBuffe
 from iso_mj.learners.qmix import QMixer
 from iso_mj.learners.qtran import constraint_losses
 
-BASELINES = ("qmix", "qtran", "maddpg", "coma")
+BASELINES = ("qmix", "qtran", "maddpg", "coma", "mat", "roma")
 
 TINY = {
     "qmix": dict(rnn_hidden=8, hypernet_hidden=8, mixing_embed=4, batch_size=4, seq_len=6, learning_starts=16,
@@ -34,6 +35,9 @@ TINY = {
     "maddpg": dict(actor_hidden=[16, 8], critic_hidden=[16, 8], batch_size=16, learning_starts=16, update_every=8,
                    buffer_size=400),
     "coma": dict(rnn_hidden=8, critic_hidden=[16], rollout_len=8, critic_minibatch=8, target_update_every=3),
+    "mat": dict(d_model=16, heads=2, layers=2, rollout_length=16, epochs=2, minibatches=2),
+    "roma": dict(rnn_hidden=8, hypernet_hidden=8, mixing_embed=4, role_dim=8, role_hidden=8, batch_size=4, seq_len=6,
+                 learning_starts=16, update_every=8, buffer_size=400, target_update_every=3, epsilon_anneal_steps=60),
 }
 
 
