@@ -12,7 +12,7 @@ import torch
 from iso_mj.config import ConfigError
 from iso_mj.learners.agea import agea_weights, coalition_values, contributions, potential
 from iso_mj.learners.base import EnvSpec, NonFiniteLossError, Transition, learner_config, make_learner
-from iso_mj.learners.iso_magcg_replay import CentralCritic
+from iso_mj.learners.iso_magcg_replay import CentralCritic, action_values, expected_values
 
 TINY = dict(actor_hidden=[16], critic_hidden=[16], gain_hidden=8, gain_heads=2, gain_layers=1,
             batch_size=16, learning_starts=16, buffer_size=256)
@@ -57,7 +57,8 @@ def test_config_defaults_are_table_5_and_unknown_keys_are_named():
     cfg = learner_config("iso_magcg_replay")
     assert cfg.actor_hidden == (256, 128, 64) and cfg.critic_hidden == (256, 128, 64)
     assert (cfg.lr_actor, cfg.lr_critic, cfg.lr_intent) == (3e-4, 1e-3, 5e-4)
-    assert (cfg.gamma, cfg.tau, cfg.batch_size, cfg.gain_hidden, cfg.gain_heads, cfg.gain_layers) == (0.99, 0.005, 256, 128, 4, 3)
+    assert (cfg.gamma, cfg.batch_size, cfg.gain_hidden, cfg.gain_heads, cfg.gain_layers) == (0.99, 256, 128, 4, 3)
+    assert cfg.tau == 0.05 and cfg.target_update_every == 0  # not Table 5's 0.005: issue 12, module docstring
     with pytest.raises(ConfigError, match="batchsize"):
         learner_config("iso_magcg_replay", {"batchsize": 3})
     with pytest.raises(ConfigError, match="gamma"):
@@ -222,3 +223,159 @@ def test_state_dict_round_trip():
     b = make_learner("iso_magcg_replay", spec(), TINY, seed=99)
     b.load_state_dict(a.state_dict())
     assert a.update() == b.update()
+
+
+# ---------------------------------------------------------------------------- issue 12's mends
+
+
+def test_action_values_put_each_action_in_the_agents_own_slot():
+    # Q_j = m_j * (10 * own action index + sum of the other present agents' action indices + s_0 + p_j0)
+    def critic(state, slots, present):
+        idx = (slots[..., :3] * torch.arange(3.0)).sum(-1)
+        m = present.float()
+        others = (idx * m).sum(-1, keepdim=True) - idx * m
+        return m * (10.0 * idx + others + state[..., :1] + slots[..., 3])
+
+    state = torch.tensor([[0.5]])
+    others = torch.nn.functional.one_hot(torch.tensor([[2, 1]]), 3).float()  # a_0 = 2, a_1 = 1 stand for the others
+    p = torch.tensor([[[0.25], [0.75]]])
+    present = torch.ones(1, 2, dtype=torch.bool)
+    q = action_values(critic, state, others, p, present)
+    # agent 0 plays a, agent 1 plays 1: Q_0 = 10 a + 1 + 0.5 + 0.25; agent 1 plays a, agent 0 plays 2: Q_1 = 10 a + 2 + 0.5 + 0.75
+    expect = torch.tensor([[[1.75, 11.75, 21.75], [3.25, 13.25, 23.25]]])
+    torch.testing.assert_close(q, expect)
+    # an agent out of play: its slot is zero in every row, and the other's Q no longer counts it
+    gone = torch.tensor([[True, False]])
+    q2 = action_values(critic, state, others, p, gone)
+    torch.testing.assert_close(q2[0, 0], torch.tensor([0.75, 10.75, 20.75]))
+    assert float(q2[0, 1].abs().sum()) == 0.0
+
+
+def test_discrete_actor_loss_is_the_exact_expectation_over_own_actions():
+    learner = fed(agea_mu=0.0)
+    A = learner.A
+
+    def hand(state, slots, present):  # Q_j = m_j * (j + 1) * (own action index) + 3 * (others' action index sum)
+        idx = (slots[..., :A] * torch.arange(float(A))).sum(-1)
+        m = present.float()
+        others = (idx * m).sum(-1, keepdim=True) - idx * m
+        return m * ((torch.arange(N) + 1.0) * idx + 3.0 * others)
+
+    def hand2(state, slots, present):  # Q2 lies above Q1 by 1: the min is Q1
+        return hand(state, slots, present) + 1.0
+
+    learner.critic, learner.critic2 = hand, hand2
+    B = 2
+    logits = torch.randn(B, N, A, requires_grad=True)
+    hat = torch.full((B, N, A), -1e4)
+    hat[..., 1] = 1e4  # pi_hat plays action 1, always
+    mask = torch.ones(B, N, dtype=torch.bool)
+    mask[1, 2] = False
+    v, q_table = learner.actor_values(logits, hat, torch.zeros(B, S), torch.zeros(B, N, I), mask)
+    pi = torch.softmax(logits.detach(), -1)
+    expect = torch.zeros(N)
+    for i in range(N):
+        rows = [b for b in range(B) if mask[b, i]]
+        tot = 0.0
+        for b in rows:
+            n_others = sum(1 for j in range(N) if j != i and mask[b, j])
+            tot += sum(float(pi[b, i, a]) * ((i + 1) * a + 3.0 * n_others) for a in range(A))
+        expect[i] = tot / len(rows)
+    torch.testing.assert_close(v.detach(), expect)
+    # the gradient is that of the expectation: pi_a (Q_a - V) per row
+    w = torch.tensor([0.2, 0.3, 0.5])
+    (-(w * v).sum()).backward()
+    q = q_table
+    g = -(w[None, :, None] / mask.float().sum(0)[None, :, None]) * pi * (q - (pi * q).sum(-1, keepdim=True))
+    torch.testing.assert_close(logits.grad, g * mask[..., None])
+    np.testing.assert_allclose(expected_values(pi, q, mask).numpy(), expect.numpy(), rtol=1e-6)
+
+
+def test_td_target_is_the_min_of_the_twin_targets():
+    learner = fed(gamma=0.9)
+    q1 = torch.tensor([[1.0, 5.0, -2.0], [0.0, 4.0, 3.0]])
+    q2 = torch.tensor([[3.0, 2.0, -1.0], [-6.0, 4.5, 3.0]])
+    learner.critic_target = lambda s, x, m: q1
+    learner.critic2_target = lambda s, x, m: q2
+    r = torch.tensor([[0.5, 0.0, 1.0], [1.0, -1.0, 0.0]])
+    term = torch.tensor([[False, False, True], [False, True, False]])
+    y = learner.td_target(r, term, torch.zeros(2, S), torch.zeros(2, N, 1), torch.ones(2, N, dtype=torch.bool))
+    expect = torch.tensor([[0.5 + 0.9 * 1.0, 0.0 + 0.9 * 2.0, 1.0], [1.0 + 0.9 * -6.0, -1.0, 0.0 + 0.9 * 3.0]])
+    torch.testing.assert_close(y, expect)
+
+
+def test_both_critics_train_and_differ():
+    learner = fed()
+    c1 = [p.clone() for p in learner.critic.parameters()]
+    c2 = [p.clone() for p in learner.critic2.parameters()]
+    assert not all(torch.equal(a, b) for a, b in zip(c1, c2))  # initialised apart
+    m = learner.update()
+    assert any(not torch.equal(a, b) for a, b in zip(c1, learner.critic.parameters()))
+    assert any(not torch.equal(a, b) for a, b in zip(c2, learner.critic2.parameters()))
+    assert m["critic/q_mean"] != m["critic/q2_mean"]
+
+
+def test_masking_never_hides_an_agent_from_its_own_q_input():
+    learner = fed(critic_mask_prob=0.5)
+    mask = torch.as_tensor(np.random.default_rng(0).random((4000, N)) > 0.2)
+    present, fit = learner.critic_masks(mask)
+    assert bool((present <= mask).all()) and bool((fit <= present).all())  # fitted outputs see their own slot
+    rows = mask.any(-1)
+    assert bool((present.sum(-1)[rows] >= 1).all())  # a focal robot stays in every row with one in play
+    dropped = (mask & ~present).sum().item() / (mask.sum(-1) - 1).clamp_min(0)[rows].sum().item()
+    assert 0.4 < dropped < 0.6  # each non-focal robot in play dropped with probability 0.5
+    # in an update, the critic is only ever asked about robots in play, and every robot gets masked sometimes
+    seen = []
+    real = learner.critic.forward
+
+    def spy(state, slots, pres):
+        seen.append((slots.detach(), pres.detach()))
+        return real(state, slots, pres)
+
+    learner.critic.forward = spy
+    learner.update()
+    del learner.critic.forward
+    pres0, slots0 = seen[0][1], seen[0][0]
+    assert bool((slots0.abs().sum(-1)[~pres0] == 0).all())  # a hidden robot's slot is all zero
+    # off with AGEA off, or with probability 0
+    for over in ({"agea": False}, {"critic_mask_prob": 0.0}):
+        p2, f2 = fed(**over).critic_masks(mask)
+        assert torch.equal(p2, mask) and torch.equal(f2, mask)
+
+
+def test_hard_target_updates_copy_every_k():
+    learner = fed(target_update_every=2)
+    learner._due = 1.0
+    learner.update()
+    assert not all(torch.equal(a, b) for a, b in zip(learner.critic.parameters(), learner.critic_target.parameters()))
+    learner._due = 1.0
+    learner.update()
+    assert all(torch.equal(a, b) for a, b in zip(learner.critic.parameters(), learner.critic_target.parameters()))
+    assert all(torch.equal(a, b) for a, b in zip(learner.critic2.parameters(), learner.critic2_target.parameters()))
+
+
+def test_box_actor_follows_q1_through_the_action():
+    learner = fed(discrete=False, agea_mu=0.0)
+    B = 3
+    logits = torch.zeros(B, N, 2, requires_grad=True)
+    target = torch.tensor([0.5, -0.25])
+
+    def hand(state, slots, present):  # Q_j = -||a_j - target||^2: the best action is `target`
+        return -((slots[..., :2] - target) ** 2).sum(-1) * present.float()
+
+    learner.critic = hand
+    v, table = learner.actor_values(logits, torch.zeros(B, N, 2), torch.zeros(B, S), torch.zeros(B, N, I),
+                                    torch.ones(B, N, dtype=torch.bool))
+    assert table is None
+    torch.testing.assert_close(v.detach(), torch.full((N,), -float((target ** 2).sum())))
+    (-v.sum()).backward()
+    # dQ/dlogit at tanh(0) = 0: 2 (target - 0) * 1 / B per row; the loss is -sum, so the gradient is minus that
+    torch.testing.assert_close(logits.grad, (-2.0 * target / B).expand(B, N, 2))
+
+
+def test_update_logs_weight_extremes_and_entropy():
+    m = fed().update()
+    w = [m[f"agea/weight/agent_{i}"] for i in range(N)]
+    assert math.isclose(m["agea/weight_min"], min(w), rel_tol=1e-6) and math.isclose(m["agea/weight_max"], max(w), rel_tol=1e-6)
+    assert 0.0 < m["actor/entropy"] <= math.log(5) + 1e-6 and 0.0 <= m["actor/greedy_is_best"] <= 1.0
+    assert 0.0 < m["critic/masked_fraction"] < 1.0

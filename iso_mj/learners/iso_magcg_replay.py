@@ -1,7 +1,8 @@
-"""ISO-MAGCG, the paper's Algorithm 1 (replay buffer, soft targets): ``--algo iso_magcg_replay``.
+"""ISO-MAGCG, the paper's Algorithm 1 (replay buffer, target networks): ``--algo iso_magcg_replay``.
 
 The default ISO-MAGCG (``iso_magcg.py``) runs on the on-policy engine; this replay core
-stays available and is reported beside it. Reads top to bottom against Algorithm 1:
+stays available and is reported beside it. Reads top to bottom against Algorithm 1,
+with the mends of issue 12 marked **[mend]**.
 
 Upper level (3.3.1).  GAIN (``iso_mj.models.gain``) reads every agent's observation
 history through its GRU (the hidden state is the runner's ``carry``) and gives the
@@ -9,55 +10,104 @@ intention distributions p_i^t of all agents.  L_intent = CE(y_i, p_i) + lambda K
 p_bar) on the env's labels ``infos[agent]["intent"]`` (label -1 = none: KL only).
 
 Lower level (3.3.2).  One actor shared by all agents (parameter sharing; a one-hot agent
-id is part of its input), pi(o_i, id_i, p_i, p_1..p_N), and one centralised critic with
+id is part of its input), pi(o_i, id_i, p_i, p_1..p_N), and a centralised critic with
 one output per agent, Q_j(s, [a_1, p_1, m_1], ..., [a_N, p_N, m_N]) where m is the
 presence flag (0 for a robot out of play: its action and p inputs are zero).  Both are
-[256, 128, 64] ReLU MLPs (Table 5).  Replay buffer, soft target updates (tau = 0.005) of
-critic, actor and GAIN.  TD target (3.3.2):
+[256, 128, 64] ReLU MLPs (Table 5).  Replay buffer; target copies of the critics, the
+actor and GAIN.
 
-    y_j = r_j + gamma (1 - terminated_j) Q'_j(s', a' = pi'(o', p'), p')
+**[mend] Twin critics, clipped double-Q target** (TD3, Fujimoto et al. 2018; SAC).  Two
+critics Q1, Q2 of the same shape, initialised apart, both trained on the same TD target
 
-with p' from the target GAIN at s', its GRU started from this step's hidden state.
+    y_j = r_j + gamma (1 - terminated_j) min(Q1'_j, Q2'_j)(s', a', p')
+
+with p' from the target GAIN at s' (its GRU started from this step's hidden state) and
+a' from the target actor: for Discrete actions a' is *sampled* from its softmax (SAC's
+target: Q then values the stochastic policy that acts and that the actor's expectation
+below maximises; an argmax target valued a greedy policy nobody ran), for Box a' =
+tanh(.) + clip(N(0, target_noise), +-target_noise_clip) (TD3's target smoothing), in the
+normalised units.  Taking the min of two independently trained estimates holds back the
+overestimation that a faster target otherwise feeds on (issue 12: tau 0.05 with one
+critic gave Q +8.3 against a return of -5.3).  Without the twin, nothing did.
+
+**[mend] Target updates that propagate within the budget.**  Values travel one Bellman
+backup per target refresh, so with soft updates the horizon 1/(1 - gamma) needs about
+1/(tau (1 - gamma)) updates: 20k at Table 5's tau = 0.005, more than a benchmark makes.
+The default here is tau = 0.05 (2k updates; Table 5 says 0.005, kept reachable by
+``--set tau=0.005``); the twin min is what makes that safe.  ``target_update_every`` = K
+> 0 instead copies the networks outright every K updates (DQN style) and ignores tau.
 
 Discrete actions: the actor gives logits; acting samples from softmax (explore) or takes
-argmax; the actor loss uses a straight-through Gumbel-softmax sample (forward one-hot,
-backward the soft sample's gradient), as discrete MADDPG does.  Box actions: Tanh output
-mapped onto [low, high]; exploration adds N(0, explore_noise) in the normalised units.
+argmax.  Box actions: Tanh output mapped onto [low, high]; exploration adds
+N(0, explore_noise) in the normalised units.
+
+**[mend] Random robot masking of the critic's input** (as counterfactual critics are
+trained, e.g. COMA's / the on-policy default's value).  In every critic batch, each row
+picks one focal robot uniformly among those in play, and every *other* robot in play is
+masked out with probability ``critic_mask_prob`` (action and p zeroed, presence 0: the
+encoding of a robot out of play, ``agea.mask_agents``); the TD target is unchanged (it
+is computed from the unmasked next step).  Output Q_j is trained only on rows where j is
+itself unmasked, so no robot's own action value is ever fitted with its own slot hidden;
+a masked robot's own output gets no loss on that row.  The critic thus learns Q_j of the
+team with some members' decisions unknown -- exactly what ``agea.coalition_values`` asks
+for V(N \\ i) (robot i's presence 0 whatever its reached flag in s says), which before
+was an input the critic never saw.  Masking is on only where AGEA uses it (``agea=True``).
 
 Bi-level objective and gradient flow (3.3.3) -- what "co-evolution" means here
 ------------------------------------------------------------------------------
-    L_total = alpha1 L_intent + alpha2 sum_j L_Q_j        (one backward, two optimisers)
+    L_total = alpha1 L_intent + alpha2 sum_j (L_Q1_j + L_Q2_j)     (one backward, two optimisers)
 
 * L_intent updates GAIN only (lr_intent).
-* L_Q updates the critic (lr_critic) AND GAIN: the critic reads p_t with its graph
-  attached, so the TD error backpropagates through p into the GRU and the attention
-  layers.  GAIN thus learns intentions that are both true to the labels and useful to
-  value prediction.  That is the co-evolution.  Target values use no gradient.
-* ``iso=False`` (``--ablate iso``): p is detached before the critic, so GAIN is trained
+* L_Q updates both critics (lr_critic, one Adam) AND GAIN: the critics read p_t with its
+  graph attached, so the TD errors backpropagate through p into the GRU and the
+  attention layers.  GAIN thus learns intentions that are both true to the labels and
+  useful to value prediction.  That is the co-evolution.  Target values use no gradient.
+* ``iso=False`` (``--ablate iso``): p is detached before the critics, so GAIN is trained
   apart, by L_intent alone, and the lower level only reads its output.
-* The actor loss never reaches GAIN or the critic's parameters (p detached, only the
+* The actor loss never reaches GAIN or the critics' parameters (p detached, only the
   actor's optimiser steps); it is not part of L_total, as in the paper.
-* ``gain=False`` (``--ablate gain``): no GAIN, no p anywhere (actor and critic see no
-  intention inputs).
+* ``gain=False`` (``--ablate gain``): no GAIN, no p anywhere.
 
-AGEA (3.4, ``agea.py``).  After the critic step, the contributions c_j and weights w_j
-come from the critic with agent j masked out (its action and p inputs zeroed, presence
-0).  pi_hat is an EMA of the actor (rate beta).  The actor's loss is minus the potential
-evaluated at each agent's best response to the others' estimated policies:
+AGEA (3.4, ``agea.py``).  After the critic step, V(N) and V(N \\ i) come from
+``agea.coalition_values`` on min(Q1, Q2) with the actor's greedy actions, contributions
+from ``agea.contributions`` (normalised by their spread across robots), w =
+softmax(c / agea_tau).  pi_hat is an EMA of the actor (rate beta).  The actor's loss is
+minus the potential at each agent's best response to the others' estimated policies:
 
-    L_actor = - sum_j w_j mean_b Q_j(s, a_j = pi(o_j), a_-j = pi_hat(o_-j), p)
-              + mu/2 sum_j mean_b ||pi_j - pi_hat_j||^2  - entropy_coef H(pi)
+**[mend] Discrete: the exact expectation over agent i's own actions** in place of the
+straight-through Gumbel-softmax sample (whose forward value is one action and whose
+gradient is a biased surrogate; with a joint critic it drove the entropy from 1.61 to
+0.45 in 15k steps).  One sample a_-i ~ pi_hat (per row, shared by every i) stands for
+the others; the critic is evaluated for every one of agent i's A actions in one batched
+call of N * A * B rows (no gradient: only pi carries it), and
 
-(pi_j the action probabilities for Discrete, the action for Box; the others' actions
-under pi_hat are greedy).  ``agea=False`` (``--ablate agea``): w_j = 1/n.
-Phi, w_j and c_j are returned by every update as ``agea/phi``, ``agea/weight/agent_j``,
-``agea/contribution/agent_j``.
+    V_i = mean_b sum_a pi(a | o_i) Qmin_i(s, a_i = a, a_-i ~ pi_hat, p)
+    L_actor = - sum_i w_i V_i + mu/2 sum_i mean_b ||pi_i - pi_hat_i||^2 - entropy_coef H(pi)
+
+with Qmin = min(Q1, Q2) (SAC's actor; the same conservative value the target uses) and
+pi_i the action probabilities.  Its gradient pi_a (Q_a - V) is the exact policy
+gradient of the expectation, with no sampling noise from agent i's own action.
+``actor/greedy_is_best`` logs how often the actor's argmax is the critic's best action.
+
+Box: the deterministic policy gradient through Q1 (TD3's actor), a_i = tanh(pi(o_i))
+in agent i's slot, a_-i = tanh(pi_hat(o_-i)), pi_i the action in ||.||^2.
+
+``agea=False`` (``--ablate agea``): w_i = 1/n.  Every update returns ``agea/phi``,
+``agea/weight/agent_j``, ``agea/weight_min``, ``agea/weight_max``,
+``agea/contribution/agent_j``, and ``critic/q_mean``, ``critic/q2_mean``,
+``critic/target_mean``, ``critic/masked_fraction``, ``actor/entropy``.
+
+Choices the paper leaves open, ours: the twin critics, the target's sampled next action,
+tau = 0.05, the masking scheme and probability (0.25, the on-policy default's), one
+pi_hat sample for the others, Qmin for the discrete actor and Q1 for Box.
+``tools/diag_replay_q.py`` measures mean Q against Monte-Carlo returns of a checkpoint.
 """
 
 from __future__ import annotations
 
 import copy
-from typing import Literal
+import itertools
+from typing import Callable, Literal
 
 import gymnasium
 import numpy as np
@@ -66,7 +116,7 @@ import torch.nn.functional as F
 from pydantic import Field, model_validator
 from torch import Tensor, nn
 
-from iso_mj.learners.agea import PolicyEstimate, agea_weights, coalition_values, contributions, potential
+from iso_mj.learners.agea import PolicyEstimate, agea_weights, coalition_values, contributions, mask_agents, potential
 from iso_mj.learners.base import (
     ActOutput,
     EnvSpec,
@@ -78,7 +128,9 @@ from iso_mj.learners.base import (
 )
 from iso_mj.models.gain import GAIN, GAINConfig
 
-__all__ = ["ISOMAGCGReplay", "ISOMAGCGReplayConfig", "mlp"]
+__all__ = ["ISOMAGCGReplay", "ISOMAGCGReplayConfig", "action_values", "expected_values", "mlp"]
+
+Critic = Callable[[Tensor, Tensor, Tensor], Tensor]
 
 
 class ISOMAGCGReplayConfig(LearnerConfig):
@@ -90,7 +142,9 @@ class ISOMAGCGReplayConfig(LearnerConfig):
     lr_critic: float = Field(1e-3, gt=0, description="Critic learning rate (Table 5).")
     lr_intent: float = Field(5e-4, gt=0, description="GAIN learning rate (Table 5).")
     gamma: float = Field(0.99, ge=0, le=1, description="Discount factor (Table 5).")
-    tau: float = Field(0.005, gt=0, le=1, description="Soft target update coefficient (Table 5).")
+    tau: float = Field(0.05, gt=0, le=1, description="Soft target update coefficient (Table 5: 0.005, too slow to "
+                                                     "propagate values in a benchmark's updates; module docstring).")
+    target_update_every: int = Field(0, ge=0, description="K > 0: copy the targets outright every K updates (tau unused).")
     batch_size: int = Field(256, ge=1, description="Replay batch size (Table 5).")
     buffer_size: int = Field(100_000, ge=1, description="Replay capacity in transitions (one world step each). Ours.")
     learning_starts: int = Field(1000, ge=0, description="Transitions stored before the first update. Ours.")
@@ -109,10 +163,13 @@ class ISOMAGCGReplayConfig(LearnerConfig):
     agea_tau: float = Field(1.0, gt=0, description="AGEA temperature tau.")
     agea_beta: float = Field(0.01, gt=0, le=1, description="AGEA EMA rate beta of the policy estimates.")
     agea_mu: float = Field(0.1, ge=0, description="AGEA proximal weight mu.")
-    agea_eps: float = Field(1e-2, gt=0, description="eps in c_i = (V(N) - V(N\\i)) / (|V(N)| + eps).")
-    gumbel_tau: float = Field(1.0, gt=0, description="Gumbel-softmax temperature of the discrete actor loss.")
+    agea_eps: float = Field(1e-2, gt=0, description="Spreads of contributions below eps * mean|V(N)| count as noise (agea.contributions).")
+    critic_mask_prob: float = Field(0.25, ge=0, lt=1, description="Chance that each non-focal robot is masked out of a "
+                                                                  "critic training input (with agea; module docstring).")
     entropy_coef: float = Field(0.01, ge=0, description="Entropy bonus of the discrete actor (keeps exploring). Ours.")
     explore_noise: float = Field(0.1, ge=0, description="Std of the Gaussian exploration noise for Box actions (normalised units).")
+    target_noise: float = Field(0.2, ge=0, description="Box: std of TD3's target policy smoothing noise (normalised units).")
+    target_noise_clip: float = Field(0.5, ge=0, description="Box: clip of the target smoothing noise.")
     grad_clip: float = Field(10.0, gt=0, description="Max gradient norm per optimiser step.")
     agent_id: bool = Field(True, description="One-hot agent id in the shared actor's input.")
 
@@ -143,6 +200,28 @@ class CentralCritic(nn.Module):
         M = slots.shape[0]
         x = torch.cat([slots, present[..., None].to(slots.dtype)], -1).reshape(M, -1)
         return self.net(torch.cat([state, x], -1))
+
+
+def action_values(critic: Critic, state: Tensor, others: Tensor, p: Tensor, present: Tensor) -> Tensor:
+    """Q_i(s, a_i = a, a_-i = others_-i, p) for every agent i and each of its A actions, in
+    one critic call of N * A * B rows: state (B, S), others (B, N, A) the one-hot actions
+    standing for the other agents, p (B, N, I), present (B, N) -> (B, N, A)."""
+    B, N, A = others.shape
+    eye_a = torch.eye(A, dtype=others.dtype)
+    own = torch.eye(N, dtype=torch.bool)[:, None, None, :, None]  # (N_i, 1, 1, N_j, 1): slot j is i's own
+    joint = torch.where(own, eye_a[None, :, None, None, :], others[None, None])  # (N, A, B, N, A)
+    joint = joint * present[None, None, ..., None].to(others.dtype)
+    slots = torch.cat([joint, p[None, None].expand(N, A, B, N, p.shape[-1])], -1)
+    M = N * A * B
+    q = critic(state[None, None].expand(N, A, B, state.shape[-1]).reshape(M, -1), slots.reshape(M, N, -1),
+               present[None, None].expand(N, A, B, N).reshape(M, N)).view(N, A, B, N)
+    return q.diagonal(dim1=0, dim2=3).permute(1, 2, 0)  # [b, i, a] = Q_i at a_i = a
+
+
+def expected_values(probs: Tensor, q_table: Tensor, present: Tensor) -> Tensor:
+    """V_i = mean over the rows where i is in play of sum_a pi(a | o_i) Q_i(.., a_i = a, ..):
+    probs, q_table (B, N, A), present (B, N) -> (N,)."""
+    return _masked_mean((probs * q_table).sum(-1), present, 0)
 
 
 class ReplayBuffer:
@@ -203,7 +282,7 @@ def _check(name: str, value: Tensor) -> None:
 
 @register("iso_magcg_replay", ISOMAGCGReplayConfig)
 class ISOMAGCGReplay(Learner):
-    """The paper's method; see the module docstring for the gradient flow."""
+    """The paper's Algorithm 1 with issue 12's mends; see the module docstring."""
 
     discrete_actions = True
     continuous_actions = True
@@ -215,7 +294,7 @@ class ISOMAGCGReplay(Learner):
         cfg = config
         torch.manual_seed(seed)  # network initialisation
         self.np_rng = np.random.default_rng(seed)  # replay sampling
-        self.torch_gen = torch.Generator().manual_seed(seed)  # exploration and Gumbel noise: own stream
+        self.torch_gen = torch.Generator().manual_seed(seed)  # exploration, target/pi_hat samples, masking: own stream
         N, d, S, A = spec.n_agents, spec.obs_dim, spec.state_dim, spec.action_dim
         self.N, self.A = N, A
         self.I = (spec.n_intents or cfg.fallback_intents) if cfg.gain else 0
@@ -236,10 +315,13 @@ class ISOMAGCGReplay(Learner):
         self.actor = mlp(actor_in, cfg.actor_hidden, A)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.pi_hat = PolicyEstimate(self.actor, cfg.agea_beta)
-        self.critic = CentralCritic(S, N, A + self.I, cfg.critic_hidden)
+        self.critic = CentralCritic(S, N, A + self.I, cfg.critic_hidden)  # Q1
+        self.critic2 = CentralCritic(S, N, A + self.I, cfg.critic_hidden)  # Q2 (its own initialisation)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.critic2_target = copy.deepcopy(self.critic2).requires_grad_(False)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic)
+        self.critic_opt = torch.optim.Adam(itertools.chain(self.critic.parameters(), self.critic2.parameters()),
+                                           lr=cfg.lr_critic)
 
         self.buffer = ReplayBuffer(cfg.buffer_size, spec, cfg.gain_hidden if cfg.gain else 1)
         self._eye = torch.eye(N)
@@ -271,17 +353,19 @@ class ISOMAGCGReplay(Learner):
             return F.one_hot(logits.argmax(-1), self.A).float()
         return torch.tanh(logits)
 
-    def _gumbel_st(self, logits: Tensor) -> Tensor:
-        """F.gumbel_softmax(hard=True) with noise from the learner's own generator: the forward
-        value is the one-hot sample, the gradient that of softmax((logits + g) / gumbel_tau)."""
-        u = torch.rand(logits.shape, generator=self.torch_gen).clamp_(1e-10, 1.0 - 1e-7)
-        soft = torch.softmax((logits - torch.log(-torch.log(u))) / self.config.gumbel_tau, -1)
-        hard = F.one_hot(soft.argmax(-1), self.A).to(soft.dtype)
-        return hard - soft.detach() + soft
+    def _sample_one_hot(self, logits: Tensor) -> Tensor:
+        """One-hot samples from softmax(logits) (..., A), from the learner's own generator."""
+        flat = torch.softmax(logits, -1).reshape(-1, self.A)
+        idx = torch.multinomial(flat, 1, generator=self.torch_gen).view(logits.shape[:-1])
+        return F.one_hot(idx, self.A).to(logits.dtype)
 
     def _intents(self, gain: GAIN, obs: Tensor, hidden: Tensor | None, mask: Tensor):
         out = gain.forward_step(obs, hidden, mask)
         return out, out.probs * mask[..., None].to(out.probs.dtype)
+
+    def q_min(self, state: Tensor, slots: Tensor, present: Tensor) -> Tensor:
+        """min(Q1, Q2) of the online critics."""
+        return torch.minimum(self.critic(state, slots, present), self.critic2(state, slots, present))
 
     # ------------------------------------------------------------------ acting
 
@@ -364,6 +448,59 @@ class ISOMAGCGReplay(Learner):
         b["carry"] = b["carry"].float()
         return b
 
+    def critic_masks(self, mask: Tensor) -> tuple[Tensor, Tensor]:
+        """Random robot masking of a critic batch (module docstring): mask (B, N) in play ->
+        (present (B, N) the critic's presence input, fit (B, N) the outputs given a loss).
+        Each row keeps one focal robot in play and drops each other robot in play with
+        probability critic_mask_prob; an output is fitted only where its own robot is kept."""
+        q = self.config.critic_mask_prob
+        if q <= 0 or not self.config.agea:
+            return mask, mask
+        B, N = mask.shape
+        score = torch.rand((B, N), generator=self.torch_gen)
+        focal = F.one_hot(torch.where(mask, score, -1.0).argmax(-1), N).bool()  # uniform among those in play
+        drop = (torch.rand((B, N), generator=self.torch_gen) < q) & mask & ~focal
+        keep = mask & ~drop
+        return keep, keep
+
+    def td_target(self, rewards: Tensor, terminated: Tensor, next_state: Tensor, slots_next: Tensor,
+                  next_mask: Tensor) -> Tensor:
+        """y = r + gamma (1 - terminated) min(Q1', Q2')(s', slots') (B, N), no gradient."""
+        with torch.no_grad():
+            q1 = self.critic_target(next_state, slots_next, next_mask)
+            q2 = self.critic2_target(next_state, slots_next, next_mask)
+            return rewards + self.config.gamma * (~terminated).to(rewards.dtype) * torch.minimum(q1, q2)
+
+    def _next_actions(self, next_obs: Tensor, p_next: Tensor) -> Tensor:
+        """a' of the TD target: sampled from the target actor (Discrete) or its smoothed tanh (Box)."""
+        logits = self.actor_target(self._actor_in(next_obs, p_next))
+        if self.spec.discrete:
+            return self._sample_one_hot(logits)
+        a = torch.tanh(logits)
+        if self.config.target_noise > 0:
+            c = self.config.target_noise_clip
+            noise = (torch.randn(a.shape, generator=self.torch_gen) * self.config.target_noise).clamp(-c, c)
+            a = (a + noise).clamp(-1.0, 1.0)
+        return a
+
+    def actor_values(self, logits: Tensor, hat_logits: Tensor, state: Tensor, p: Tensor,
+                     mask: Tensor) -> tuple[Tensor, Tensor | None]:
+        """V_i (N,) of each agent's best response to pi_hat (module docstring), with the
+        gradient to the actor; and for Discrete the (B, N, A) table of Qmin values used."""
+        N, B = self.N, logits.shape[0]
+        if self.spec.discrete:
+            others = self._sample_one_hot(hat_logits)  # a_-i ~ pi_hat, one sample per row
+            with torch.no_grad():
+                q_table = action_values(self.q_min, state, others, p, mask)
+            return expected_values(torch.softmax(logits, -1), q_table, mask), q_table
+        a_cur, a_hat = torch.tanh(logits), torch.tanh(hat_logits)
+        eye = self._eye.bool()[:, None, :, None]  # (N_i, 1, N_j, 1): slot j is i's own
+        joint = torch.where(eye, a_cur[None], a_hat[None]) * mask[None, ..., None]  # (N, B, N, A)
+        slots = torch.cat([joint, p[None].expand(N, B, N, self.I)], -1)
+        q_br = self.critic(state[None].expand(N, B, -1).reshape(N * B, -1), slots.reshape(N * B, N, -1),
+                           mask[None].expand(N, B, N).reshape(N * B, N)).view(N, B, N)
+        return _masked_mean(q_br.diagonal(dim1=0, dim2=2), mask, 0), None  # Q1, as TD3
+
     def _update_once(self) -> dict[str, float]:
         cfg, N = self.config, self.N
         b = self._batch()
@@ -387,37 +524,41 @@ class ISOMAGCGReplay(Learner):
             l_intent = obs.new_zeros(())
             p = p_critic = p_next = obs.new_zeros(B, N, 0)
 
-        # ---- lower level: critic TD loss (3.3.2)
+        # ---- lower level: twin critics, clipped double-Q target, random robot masking (3.3.2)
         with torch.no_grad():
-            a_next = self._policy_action(self.actor_target(self._actor_in(b["next_obs"], p_next)))
+            a_next = self._next_actions(b["next_obs"], p_next)
             slots_next = torch.cat([a_next * nmask[..., None], p_next], -1)
-            q_next = self.critic_target(b["next_state"], slots_next, nmask)
-            y = b["rewards"] + cfg.gamma * (~b["terminated"]).float() * q_next
-        a_taken = self._encode_actions(b["actions"], mask)
-        q = self.critic(b["state"], torch.cat([a_taken, p_critic], -1), mask)
-        l_q = _masked_mean((q - y) ** 2, mask, 0).sum()  # sum_j L_Q_j
+            y = self.td_target(b["rewards"], b["terminated"], b["next_state"], slots_next, nmask)
+        present, fit = self.critic_masks(mask)
+        slots, present = mask_agents(torch.cat([self._encode_actions(b["actions"], mask), p_critic], -1), mask, ~present)
+        q1 = self.critic(b["state"], slots, present)
+        q2 = self.critic2(b["state"], slots, present)
+        l_q = _masked_mean((q1 - y) ** 2, fit, 0).sum() + _masked_mean((q2 - y) ** 2, fit, 0).sum()
         _check("critic", l_q)
         l_total = cfg.alpha1 * l_intent + cfg.alpha2 * l_q  # (3.3.3)
         self.critic_opt.zero_grad(set_to_none=True)
         if self.gain is not None:
             self.gain_opt.zero_grad(set_to_none=True)
         l_total.backward()
-        nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.grad_clip)
+        nn.utils.clip_grad_norm_(itertools.chain(self.critic.parameters(), self.critic2.parameters()), cfg.grad_clip)
         self.critic_opt.step()
         if self.gain is not None:
             nn.utils.clip_grad_norm_(self.gain.parameters(), cfg.grad_clip)
             self.gain_opt.step()
         metrics["losses/critic"], metrics["losses/total"] = float(l_q.detach()), float(l_total.detach())
-        metrics["critic/q_mean"] = float(_masked_mean(q.detach(), mask, 0).mean())
+        metrics["critic/q_mean"] = float(_masked_mean(q1.detach(), fit, 0).mean())
+        metrics["critic/q2_mean"] = float(_masked_mean(q2.detach(), fit, 0).mean())
+        metrics["critic/target_mean"] = float(_masked_mean(y, fit, 0).mean())
+        metrics["critic/masked_fraction"] = float((mask & ~fit).sum() / mask.sum().clamp_min(1))
 
-        # ---- AGEA: contributions and weights from the critic with agents masked out (3.4.1)
+        # ---- AGEA: contributions and weights from coalition values of min(Q1, Q2) (3.4.1)
         p_a = p.detach()
         x_a = self._actor_in(obs, p_a)
         logits = self.actor(x_a)
         with torch.no_grad():
             slots_pi = torch.cat([self._policy_action(logits) * mask[..., None], p_a], -1)
-            v_full, v_wo = coalition_values(self.critic, b["state"], slots_pi, mask)
-            v_i = _masked_mean(self.critic(b["state"], slots_pi, mask), mask, 0)  # V_i under pi
+            v_full, v_wo = coalition_values(self.q_min, b["state"], slots_pi, mask)
+            v_i = _masked_mean(self.q_min(b["state"], slots_pi, mask), mask, 0)  # V_i under greedy pi
             c = contributions(v_full, v_wo, mask, cfg.agea_eps)
             active = mask.any(0)
             if cfg.agea:
@@ -427,52 +568,53 @@ class ISOMAGCGReplay(Learner):
             hat_logits = self.pi_hat(x_a)
 
         # ---- AGEA: best response to the estimates pi_hat of the others (3.4.2)
+        v_br, q_table = self.actor_values(logits, hat_logits, b["state"], p_a, mask)
         if self.spec.discrete:
-            a_cur = self._gumbel_st(logits)  # straight-through Gumbel-softmax
             pi, pi_hat = torch.softmax(logits, -1), torch.softmax(hat_logits, -1)
         else:
-            a_cur = pi = torch.tanh(logits)
-            pi_hat = torch.tanh(hat_logits)
-        a_hat = self._policy_action(hat_logits)
-        eye = self._eye.bool()[:, None, :, None]  # (N_i, 1, N_j, 1): slot j is i's own
-        joint = torch.where(eye, a_cur[None], a_hat[None]) * mask[None, ..., None]  # (N, B, N, A)
-        slots = torch.cat([joint, p_a[None].expand(N, B, N, self.I)], -1)
-        q_br = self.critic(b["state"][None].expand(N, B, -1).reshape(N * B, -1),
-                           slots.reshape(N * B, N, -1), mask[None].expand(N, B, N).reshape(N * B, N)).view(N, B, N)
-        q_own = q_br.diagonal(dim1=0, dim2=2)  # (B, N): [b, i] = Q_i at agent i's best response
-        v_br = _masked_mean(q_own, mask, 0)  # (N,)
+            pi, pi_hat = torch.tanh(logits), torch.tanh(hat_logits)
         dist2 = _masked_mean(((pi - pi_hat) ** 2).sum(-1), mask, 0)  # (N,) ||pi_i - pi_hat_i||^2
         l_actor = -(w * v_br).sum() + 0.5 * cfg.agea_mu * dist2.sum()
-        if self.spec.discrete and cfg.entropy_coef > 0:
+        if self.spec.discrete:
             ent = -(pi * torch.log_softmax(logits, -1)).sum(-1)
             entropy = _masked_mean(ent.reshape(-1), mask.reshape(-1), 0)
-            l_actor = l_actor - cfg.entropy_coef * entropy
+            if cfg.entropy_coef > 0:
+                l_actor = l_actor - cfg.entropy_coef * entropy
             metrics["actor/entropy"] = float(entropy.detach())
+            best = (logits.detach().argmax(-1) == q_table.argmax(-1)).float()
+            metrics["actor/greedy_is_best"] = float(_masked_mean(best.reshape(-1), mask.reshape(-1), 0))
         _check("actor", l_actor)
         self.actor_opt.zero_grad(set_to_none=True)
         l_actor.backward()
         nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip)
         self.actor_opt.step()
-        self.critic.zero_grad(set_to_none=True)  # the actor loss left gradients there; never stepped
+        self.critic.zero_grad(set_to_none=True)  # the Box actor loss left gradients there; never stepped
+        self.critic2.zero_grad(set_to_none=True)
 
-        # ---- EMA estimates, soft target updates
+        # ---- EMA estimates, target updates (soft, or hard every K)
         self.pi_hat.update(self.actor)
-        with torch.no_grad():
-            pairs = [(self.actor_target, self.actor), (self.critic_target, self.critic)]
-            if self.gain is not None:
-                pairs.append((self.gain_target, self.gain))
-            for tgt, src in pairs:
-                for pt, ps in zip(tgt.parameters(), src.parameters()):
-                    pt.lerp_(ps, cfg.tau)
-                for bt, bs in zip(tgt.buffers(), src.buffers()):
-                    bt.copy_(bs)
         self.n_updates += 1
+        hard = cfg.target_update_every > 0
+        if not hard or self.n_updates % cfg.target_update_every == 0:
+            rate = 1.0 if hard else cfg.tau
+            with torch.no_grad():
+                pairs = [(self.actor_target, self.actor), (self.critic_target, self.critic),
+                         (self.critic2_target, self.critic2)]
+                if self.gain is not None:
+                    pairs.append((self.gain_target, self.gain))
+                for tgt, src in pairs:
+                    for pt, ps in zip(tgt.parameters(), src.parameters()):
+                        pt.lerp_(ps, rate)
+                    for bt, bs in zip(tgt.buffers(), src.buffers()):
+                        bt.copy_(bs)
 
         # ---- potential (3.4.3) and weights, every update
         with torch.no_grad():
             phi = potential(w, v_i, dist2.detach(), cfg.agea_mu)
         metrics["losses/actor"] = float(l_actor.detach())
         metrics["agea/phi"] = float(phi)
+        live = w[active] if bool(active.any()) else w
+        metrics["agea/weight_min"], metrics["agea/weight_max"] = float(live.min()), float(live.max())
         for i in range(N):
             metrics[f"agea/weight/agent_{i}"] = float(w[i])
             metrics[f"agea/contribution/agent_{i}"] = float(c[i])
@@ -482,7 +624,8 @@ class ISOMAGCGReplay(Learner):
 
     def _modules(self) -> dict[str, nn.Module]:
         mods: dict[str, nn.Module] = {"actor": self.actor, "actor_target": self.actor_target, "pi_hat": self.pi_hat,
-                                      "critic": self.critic, "critic_target": self.critic_target}
+                                      "critic": self.critic, "critic_target": self.critic_target,
+                                      "critic2": self.critic2, "critic2_target": self.critic2_target}
         if self.gain is not None:
             mods["gain"], mods["gain_target"] = self.gain, self.gain_target
         return mods
@@ -515,4 +658,3 @@ class ISOMAGCGReplay(Learner):
         self.torch_gen.set_state(state["torch_gen"])
         self._due = float(state["due"])
         self.n_updates = int(state["n_updates"])
-
