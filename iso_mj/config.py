@@ -151,12 +151,13 @@ class CollectionConfig(WorldConfig):
     drive_torque: float = Field(1.2, gt=0.0, le=1.2, description="Wheel torque of forward/backward (N m; the motors' ctrlrange is 1.2).")
     turn_torque: float = Field(0.8, gt=0.0, le=1.2, description="Wheel torque (opposite signs) of turning in place (N m).")
     d_coop: float = Field(3.0, gt=0.0, description="Two robots gripping the same heavy resource within this distance carry it together (m).")
-    coop_min_progress: float = Field(0.01, ge=0.0, description="A cooperative carry pays only on steps where the resource gets this much closer to the depot (m).")
     n_resources_observed: int = Field(4, ge=0, le=64, description="Nearest undelivered resources in each observation (zero-padded).")
     n_neighbours: int = Field(3, ge=0, le=32, description="Nearest robots in each observation (zero-padded).")
     reward_delivery: float = Field(5.0, description="Reward to each robot gripping a resource when it is delivered.")
-    reward_coop: float = Field(2.0, description="Reward per step to each robot of a cooperative carry of a heavy resource.")
+    reward_coop: float = Field(1.0, description="Per metre of new progress (closer to the depot than the resource has ever been) of a heavy resource that two robots carry together, to each of them; holding still or going back and forth pays nothing.")
     reward_step: float = Field(-0.01, description="Reward per step per robot (efficiency: finish sooner).")
+    reward_approach: float = Field(0.0, description="Optional potential-based shaping (per metre): a robot that holds nothing gets closer to the reach of the nearest undelivered resource; 0 = off. See the spec table in iso_mj/envs/collection.py.")
+    reward_carry: float = Field(0.0, description="Optional potential-based shaping (per metre): the resource a robot holds gets closer to the depot's edge; 0 = off. See the spec table in iso_mj/envs/collection.py.")
 
     @model_validator(mode="after")
     def _heavy_count(self) -> "CollectionConfig":

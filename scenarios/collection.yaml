@@ -1,5 +1,6 @@
 # collection_v1 defaults (paper Table 4: 15 x 15 m, depot, 10 resources, n in {6, 8, 10, 12}).
 # Every key is a field of iso_mj.config.CollectionConfig; make_env overrides win.
+# Presets (collection-easy.yaml, collection-hard.yaml) list only what they change from this file.
 n_agents: 6
 seed: 0
 max_steps: 600
@@ -18,10 +19,11 @@ depot_radius: 2.0
 drive_torque: 1.2
 turn_torque: 0.8
 d_coop: 3.0
-coop_min_progress: 0.01
 n_resources_observed: 4
 n_neighbours: 3
 reward_delivery: 5.0
-reward_coop: 2.0
+reward_coop: 1.0
 reward_step: -0.01
+reward_approach: 0.0
+reward_carry: 0.0
 intent_labels: true

@@ -1,13 +1,19 @@
-"""collection_v1: PettingZoo conformance, names, grip/carry physics, heavy resources,
-delivery reward, determinism, bad input, and the heuristic."""
+"""collection_v1: names, grip/carry physics, heavy resources, grip and release actions,
+observation bits, reward terms (delivery, cooperation, potential-based shaping), presets,
+bad input, and the heuristic. PettingZoo conformance and determinism: tests/test_worlds.py."""
 
 import mujoco
 import numpy as np
 import pytest
 
 from iso_mj import make_env
-from iso_mj.envs.collection import BACKWARD, FORWARD, GRIP, STOP
+from typer.testing import CliRunner
+
+from iso_mj.cli import app
+from iso_mj.config import ConfigError
+from iso_mj.envs.collection import BACKWARD, FORWARD, GRIP, LEFT, RELEASE, REWARD_TERMS, STOP
 from iso_mj.envs.heuristics import collection_heuristic
+from iso_mj.envs.registry import presets
 from iso_mj.experiment.evaluation import run_episodes
 
 FAR = np.array([[-6.0 + 1.3 * (r % 5), 5.0 + 1.3 * (r // 5)] for r in range(10)])  # out of the way
@@ -18,7 +24,7 @@ def test_make_env_spaces_and_intents():
     assert env.name == "collection_v1" and env.frame_skip == 10
     assert env.possible_agents == [f"robot_{i}" for i in range(6)]
     assert env.intents == ("Collect", "Transport", "Cooperate", "Explore")
-    assert env.action_space("robot_0").n == 6
+    assert env.action_space("robot_0").n == 7
     assert env.heavy.sum() == 3 and len(env.heavy) == 10
 
 
@@ -73,7 +79,7 @@ def test_scripted_grip_carries_a_light_resource_with_the_robot():
         env.step({"robot_0": FORWARD})
     assert env.resource_positions[5][0] - start[0] > 1.5  # carried well off its start
     np.testing.assert_allclose(env.resource_positions[5] - env.positions[0], gap, atol=0.05)  # moves with the robot
-    env.step({"robot_0": GRIP})  # release
+    env.step({"robot_0": RELEASE})
     assert env.grip[0] == -1 and not env.data.eq_active.any()
     for _ in range(10):
         env.step({"robot_0": BACKWARD})
@@ -170,7 +176,7 @@ def test_intent_labels_appear_are_valid_and_a_lone_carrier_is_transport():
     rng = np.random.default_rng(0)
     for _ in range(20):
         assert all(0 <= info["intent"] < len(env.intents) for info in infos.values())
-        *_, infos = env.step({a: int(rng.integers(6)) for a in env.agents})
+        *_, infos = env.step({a: int(rng.integers(7)) for a in env.agents})
     # Robot 0 grips a light resource east of the depot and backs towards the depot with it.
     res = FAR.copy()
     res[5] = [4.4, -3.0]  # light
@@ -180,6 +186,7 @@ def test_intent_labels_appear_are_valid_and_a_lone_carrier_is_transport():
         if env.pad_contacts()[0, 5]:
             break
         env.step({"robot_0": FORWARD, "robot_1": STOP, "robot_2": STOP})
+    env.step({"robot_0": STOP, "robot_1": STOP, "robot_2": STOP})  # grip keeps the wheels' last command
     env.step({"robot_0": GRIP, "robot_1": STOP, "robot_2": STOP})
     assert env.grip[0] == 5
     labels = []
@@ -200,7 +207,7 @@ def _snapshot(env):
 
 @pytest.mark.parametrize(
     "bad, culprit",
-    [({"robot_0": 6}, "robot_0"), ({"robot_1": -1}, "robot_1"), ({"robot_2": float("nan")}, "robot_2"),
+    [({"robot_0": 7}, "robot_0"), ({"robot_1": -1}, "robot_1"), ({"robot_2": float("nan")}, "robot_2"),
      ({"robot_0": 1.0}, "robot_0"), ({"robot_1": "grip"}, "robot_1")],
 )
 def test_bad_actions_raise_and_leave_world_untouched(bad, culprit):
@@ -210,7 +217,7 @@ def test_bad_actions_raise_and_leave_world_untouched(bad, culprit):
     before = _snapshot(env)
     with pytest.raises(ValueError, match=culprit) as info:
         env.step({a: GRIP for a in env.agents} | bad)
-    assert "Discrete(6)" in str(info.value)
+    assert "Discrete(7)" in str(info.value)
     after = _snapshot(env)
     for x, y in zip(before, after):
         np.testing.assert_array_equal(x, y)
@@ -220,3 +227,258 @@ def test_heuristic_succeeds_on_a_seeded_majority_at_n6():
     env = make_env("collection", n_agents=6)
     summary = run_episodes(env, collection_heuristic, episodes=5, seed=100)
     assert summary.tsr > 0.5, (summary.successes, summary.events.get("delivered"))
+
+
+# --------------------------------------------------------------------------- grip and release, observation bits
+
+
+def _light_in_reach(**overrides):
+    """One robot at rest with its pad on light resource 5 (east of the depot, robot facing east)."""
+    env = make_env("collection", n_agents=2, **overrides)
+    res = FAR.copy()
+    res[5] = [4.0, 3.0]
+    env.reset(seed=0)
+    env.set_layout([[3.3, 3.0], [-6.0, -6.0]], [0.0, 0.0], res)
+    for _ in range(15):
+        if env.pad_contacts()[0, 5]:
+            break
+        env.step({"robot_0": FORWARD, "robot_1": STOP})
+    for _ in range(3):
+        env.step({"robot_0": STOP, "robot_1": STOP})
+    assert env.pad_contacts()[0, 5]
+    return env
+
+
+def test_grip_holds_grip_again_is_a_no_op_and_release_lets_go():
+    env = _light_in_reach()
+    idle = {"robot_1": STOP}
+    obs, *_ = env.step({"robot_0": STOP} | idle)
+    assert obs["robot_0"][10] == 1.0 and obs["robot_1"][10] == 0.0  # "grip would take hold now"
+    obs, *_ = env.step({"robot_0": GRIP} | idle)
+    assert env.grip[0] == 5 and obs["robot_0"][7] == 1.0 and obs["robot_0"][10] == 0.0
+    for _ in range(3):
+        env.step({"robot_0": GRIP} | idle)  # gripping again keeps the hold
+        assert env.grip[0] == 5 and env.data.eq_active[env._eq_ids[0, 5]] == 1
+    env.step({"robot_0": RELEASE} | idle)
+    assert env.grip[0] == -1 and not env.data.eq_active.any()
+    env.step({"robot_0": RELEASE} | idle)  # nothing held: a no-op
+    assert env.grip[0] == -1 and not env.data.eq_active.any()
+
+
+def test_grip_or_release_with_nothing_in_reach_keeps_the_wheels_driving():
+    env = make_env("collection", n_agents=2)
+    env.reset(seed=0)
+    env.set_layout([[-2.0, -5.0], [-6.0, 6.0]], [0.0, 0.0], FAR)  # open floor ahead of robot 0
+    for _ in range(10):
+        env.step({"robot_0": FORWARD, "robot_1": STOP})
+    speed = np.linalg.norm(env.velocities[0])
+    assert speed > 0.8
+    start = env.positions[0].copy()
+    for action in [GRIP] * 5 + [RELEASE] * 5:
+        env.step({"robot_0": action, "robot_1": STOP})
+        assert env.grip[0] == -1
+        np.testing.assert_allclose(env.data.ctrl[0:2], env.config.drive_torque)  # still driving forward
+    assert env.positions[0][0] - start[0] > 0.8 * speed * 1.0  # 10 steps of 0.1 s at (about) the same speed
+    assert np.linalg.norm(env.velocities[0]) > 0.8 * speed
+    env.step({"robot_0": LEFT, "robot_1": STOP})
+    env.step({"robot_0": GRIP, "robot_1": STOP})  # the last motion command, now a turn, goes on
+    np.testing.assert_allclose(env.data.ctrl[0:2], [-env.config.turn_torque, env.config.turn_torque])
+
+
+def _dock_heavy(first_only: bool = False):
+    """Two robots side by side at heavy resource 0, east of the depot, both gripping (or
+    robot 0 alone)."""
+    env = make_env("collection", n_agents=2)
+    res = FAR.copy()
+    res[0] = [4.0, -3.0]
+    env.reset(seed=0)
+    env.set_layout([[3.24, -3.26], [3.24, -2.74]], [0.0, 0.0], res)
+    for _ in range(8):
+        env.step({"robot_0": FORWARD, "robot_1": FORWARD})
+    for _ in range(2):
+        env.step({"robot_0": STOP, "robot_1": STOP})
+    obs, *_ = env.step({"robot_0": GRIP, "robot_1": STOP})
+    assert env.grip[0] == 0 and env.grip[1] == -1
+    if not first_only:
+        obs, *_ = env.step({"robot_0": STOP, "robot_1": GRIP})
+        assert env.grip[1] == 0
+    return env, obs
+
+
+def test_holding_a_heavy_resource_alone_is_an_observation_bit():
+    env, obs = _dock_heavy(first_only=True)
+    assert obs["robot_0"][8] == 1.0 and obs["robot_0"][9] == 1.0  # heavy, alone
+    assert obs["robot_1"][9] == 0.0 and obs["robot_1"][10] == 1.0  # not holding; its pad touches it
+    obs, *_ = env.step({"robot_0": STOP, "robot_1": GRIP})
+    assert env.grip[1] == 0
+    for agent in ("robot_0", "robot_1"):
+        assert obs[agent][8] == 1.0 and obs[agent][9] == 0.0  # held by two: not alone
+    light = _light_in_reach()
+    obs, *_ = light.step({"robot_0": GRIP, "robot_1": STOP})
+    assert light.grip[0] == 5 and obs["robot_0"][8] == 0.0 and obs["robot_0"][9] == 0.0
+
+
+# --------------------------------------------------------------------------- reward terms
+
+
+def _run(env, actions, steps):
+    """Step `actions` (a dict) `steps` times; the sum of each reward term per robot."""
+    total = {term: np.zeros(env.n_agents) for term in REWARD_TERMS}
+    for _ in range(steps):
+        _, rewards, _, _, infos = env.step(actions)
+        for i, agent in enumerate(env.possible_agents):
+            terms = infos[agent]["reward_terms"]
+            assert rewards[agent] == pytest.approx(sum(terms.values()))
+            for term in REWARD_TERMS:
+                total[term][i] += terms[term]
+    return total
+
+
+def test_cooperation_pays_for_new_progress_of_a_jointly_held_resource_not_for_holding():
+    env, _ = _dock_heavy()
+    cfg = env.config
+    gap = lambda: np.linalg.norm(env.resource_positions[0] - env.depot) - cfg.depot_radius  # noqa: E731
+    record = [np.linalg.norm(np.array([4.0, -3.0]) - env.depot) - cfg.depot_radius]  # where it was laid out
+
+    def run(actions, steps):
+        paid = np.zeros(2)
+        for _ in range(steps):
+            paid += _run(env, actions, 1)["coop"]
+            record.append(min(record[-1], gap()))
+        return paid
+
+    held = run({"robot_0": STOP, "robot_1": STOP}, 20)
+    assert (held == 0.0).all()  # holding still pays nothing
+    best0 = record[-1]
+    home = run({"robot_0": BACKWARD, "robot_1": BACKWARD}, 25)  # tow it towards the depot
+    best = record[-1]
+    assert best0 - best > 0.3, (best0, best)
+    np.testing.assert_allclose(home, cfg.reward_coop * (best0 - best), rtol=1e-6)
+    away = run({"robot_0": FORWARD, "robot_1": FORWARD}, 20)  # push it back out
+    assert gap() > best + 0.15
+    np.testing.assert_allclose(away, cfg.reward_coop * (best - record[-1]), rtol=1e-6)
+    assert (away < 0.02 * cfg.reward_coop).all()  # only the coasting of its first step, still homewards
+    best, out = record[-1], gap()
+    back = run({"robot_0": BACKWARD, "robot_1": BACKWARD}, 35)  # and home again
+    assert gap() < best  # past its old record: only that part pays
+    np.testing.assert_allclose(back, cfg.reward_coop * (best - record[-1]), rtol=1e-6)
+    assert (back < 0.5 * cfg.reward_coop * (out - gap())).all()  # the way back in did not pay again
+    assert env.episode_stats["return_coop"] == pytest.approx(2 * cfg.reward_coop * (record[0] - record[-1]))
+    env.step({"robot_0": STOP, "robot_1": RELEASE})
+    alone = run({"robot_0": BACKWARD, "robot_1": STOP}, 10)
+    assert (alone == 0.0).all()  # one robot holding is no cooperation
+
+
+def test_reward_terms_are_named_in_infos_and_episode_stats():
+    env = make_env("collection", n_agents=3, reward_approach=0.5, reward_carry=0.5)
+    summary = run_episodes(env, collection_heuristic, episodes=1, seed=100)
+    stats = env.episode_stats
+    assert stats["return"] == pytest.approx(sum(stats[f"return_{t}"] for t in REWARD_TERMS))
+    assert stats["return_delivery"] > 0 and stats["return_approach"] > 0 and stats["return_carry"] > 0
+    assert stats["return_step"] == pytest.approx(-0.01 * 3 * summary.lengths[0])
+    env.reset(seed=0)
+    _, rewards, _, _, infos = env.step({a: FORWARD for a in env.agents})
+    assert set(env.reward_terms) == set(REWARD_TERMS)  # the team's sums of the last step, by term
+    for term in REWARD_TERMS:
+        assert env.reward_terms[term] == pytest.approx(sum(info["reward_terms"][term] for info in infos.values()))
+    assert sum(env.reward_terms.values()) == pytest.approx(sum(rewards.values()))
+
+
+# --------------------------------------------------------------------------- shaping
+
+
+def test_shaping_is_off_by_default():
+    env = make_env("collection", n_agents=2)
+    assert env.config.reward_approach == 0.0 and env.config.reward_carry == 0.0
+    env.reset(seed=0)
+    total = _run(env, {"robot_0": FORWARD, "robot_1": LEFT}, 10)
+    assert (total["approach"] == 0.0).all() and (total["carry"] == 0.0).all()
+
+
+def test_shaping_is_potential_based_over_an_episode():
+    env = make_env("collection", n_agents=6, reward_approach=0.5, reward_carry=0.3)
+    env.reset(seed=101)
+    start = env.shaping_potentials()
+    total = {term: np.zeros(6) for term in REWARD_TERMS}
+    deliveries = 0
+    while env.agents:
+        before = env.shaping_potentials()
+        _, _, _, _, infos = env.step(collection_heuristic(env))
+        after = env.shaping_potentials()
+        for i, agent in enumerate(env.possible_agents):
+            terms = infos[agent]["reward_terms"]
+            assert terms["approach"] == pytest.approx(after[0, i] - before[0, i], abs=1e-12)
+            assert terms["carry"] == pytest.approx(after[1, i] - before[1, i], abs=1e-12)
+            total["approach"][i] += terms["approach"]
+            total["carry"][i] += terms["carry"]
+        deliveries = int(env.delivered.sum())
+    assert deliveries >= 5
+    # The sum over the episode telescopes to the potentials' change (undiscounted, as
+    # navigation's reward_progress): no loop of states can pay.
+    np.testing.assert_allclose(total["approach"], env.shaping_potentials()[0] - start[0], atol=1e-9)
+    np.testing.assert_allclose(total["carry"], env.shaping_potentials()[1] - start[1], atol=1e-9)
+
+
+def test_shaping_pays_approach_and_carry_progress_and_never_punishes_grip_or_delivery():
+    env = make_env("collection", n_agents=2, reward_approach=0.5, reward_carry=0.5)
+    res = FAR.copy()
+    res[4] = [3.4, 0.0]  # light, 1.4 m beyond the depot's edge, robot 0 east of it facing west
+    env.reset(seed=0)
+    env.set_layout([[4.6, 0.0], [-6.0, -6.0]], [np.pi, 0.0], res)
+    idle = {"robot_1": STOP}
+    reach = lambda: np.linalg.norm(env.resource_positions[4] - env.positions[0]) - 0.2 - 0.28  # noqa: E731
+    before = reach()
+    _, rewards, _, _, infos = env.step({"robot_0": FORWARD} | idle)
+    assert infos["robot_0"]["reward_terms"]["approach"] == pytest.approx(0.5 * (before - reach()), abs=1e-9)
+    assert infos["robot_0"]["reward_terms"]["approach"] > 0.0 and infos["robot_0"]["reward_terms"]["carry"] == 0.0
+    for _ in range(10):
+        if env.pad_contacts()[0, 4]:
+            break
+        env.step({"robot_0": FORWARD} | idle)
+    for _ in range(3):
+        env.step({"robot_0": STOP} | idle)
+    gap = np.linalg.norm(env.resource_positions[4]) - env.config.depot_radius
+    _, _, _, _, infos = env.step({"robot_0": GRIP} | idle)
+    assert env.grip[0] == 4
+    terms = infos["robot_0"]["reward_terms"]
+    assert terms["approach"] >= -1e-3  # a grip never lowers the approach potential ...
+    assert terms["carry"] == pytest.approx(0.5 * (env._carry_span - gap), abs=0.02)  # ... and raises carry's
+    for _ in range(3):
+        env.step({"robot_0": FORWARD} | idle)  # push it home on the hitch
+    prev = np.linalg.norm(env.resource_positions[4]) - env.config.depot_radius
+    _, _, _, _, infos = env.step({"robot_0": FORWARD} | idle)
+    now = np.linalg.norm(env.resource_positions[4]) - env.config.depot_radius
+    assert now < prev and infos["robot_0"]["reward_terms"]["carry"] == pytest.approx(0.5 * (prev - now), abs=1e-9)
+    for _ in range(30):
+        _, _, _, _, infos = env.step({"robot_0": FORWARD} | idle)
+        if env.delivered[4]:
+            break
+    assert env.delivered[4]
+    for agent in ("robot_0", "robot_1"):  # the delivery raises every robot's potentials
+        assert infos[agent]["reward_terms"]["approach"] > 0.0 and infos[agent]["reward_terms"]["carry"] >= 0.0
+    assert infos["robot_0"]["reward_terms"]["delivery"] == pytest.approx(5.0)
+
+
+# --------------------------------------------------------------------------- presets
+
+
+def test_presets_load_by_name_layered_on_the_defaults():
+    assert {"collection-easy", "collection-hard"} <= set(presets("collection"))
+    default, easy, hard = (make_env(name).config for name in ("collection", "collection-easy", "collection-hard"))
+    assert (easy.n_resources, easy.n_heavy) == (4, 0) and easy.arena_size < default.arena_size
+    assert easy.max_steps < default.max_steps < hard.max_steps
+    assert hard.n_resources > default.n_resources and hard.n_heavy > default.n_heavy
+    assert hard.arena_size > default.arena_size
+    assert easy.heavy_mass == default.heavy_mass and easy.reward_delivery == default.reward_delivery  # the rest is the default
+    env = make_env("collection-easy", n_agents=2, max_steps=20)
+    assert env.name == "collection_v1" and env.config.max_steps == 20 and len(env.heavy) == 4
+    with pytest.raises(ConfigError, match="collection-easy"):
+        make_env("collection-medium")
+    with pytest.raises(ConfigError, match="collection_v1"):
+        make_env("collection_v0")
+
+
+def test_presets_run_from_the_cli():
+    result = CliRunner().invoke(app, ["env", "collection-easy", "--agents", "2", "--episodes", "1", "--set", "max_steps=30"])
+    assert result.exit_code == 0, result.output
+    assert "collection_v1" in result.output

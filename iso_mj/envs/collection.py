@@ -2,23 +2,24 @@
 
 | | |
 |---|---|
-| Id | `collection_v1` (`make_env("collection", ...)`); v1 (from v0): resources stand on sphere feet, the hitch slides vertically, heavy resources 8.5 kg (a force margin either way) |
+| Id | `collection_v1` (`make_env("collection", ...)`; presets `make_env("collection-easy")`, `make_env("collection-hard")`, see Presets). v1 (from v0): resources stand on sphere feet, the hitch slides vertically, heavy resources 8.5 kg (a force margin either way); separate grip and release actions that keep the wheels driving; two more observation bits; cooperation paid per metre of new progress; named reward terms; optional potential-based shaping |
 | Agents | `robot_0` ... `robot_{n-1}`, n >= 1 (the paper uses 6, 8, 10, 12) |
 | Arena | `arena_size` square (15 m), four walls, a depot disc (`depot_radius` 2 m, visual mocap marker `depot_0`) at `depot_position` |
 | Robots | `agents/diff_drive.xml`: 4.5 kg box chassis on a free joint, two motor-driven wheels (r = 0.08 m) with floor friction, two frictionless casters, a front `gripper` pad; top speed about 1.5 m/s |
 | Resources | `n_resources` (10) free cylinders `resource_<r>` placed at random each reset; the first `n_heavy` (3) are heavy: `heavy_radius` 0.5 m, `heavy_mass` 8.5 kg, the others `light_radius` 0.2 m, `light_mass` 1 kg. Each stands on four sphere feet (`resource_<r>_foot_<k>`, radius 2 cm, at 0.7 of its radius), the only geoms that touch the floor, with sliding friction `resource_friction` (0.5); the cylinder clears the floor by 5 mm (a sphere-plane contact is one stable point, where a cylinder on a plane rocks between one and three contacts under a push and slips in the gaps) |
-| Actions | `Discrete(6)`: 0 stop, 1 forward, 2 backward (both wheels at `drive_torque`), 3 turn left, 4 turn right (wheels at -/+ `turn_torque`), 5 grip/release toggle (wheels idle) |
-| Gripping | one `connect` equality `grip_<i>_<r>` per (robot, resource) pair, inactive in the MJCF: a ball-joint hitch at the robot's axle midpoint (`HITCH`, the point its chassis pitches and turns about), on a `robot_<i>/hitch` body that slides vertically on a soft spring (50 N/m, +-3 cm), so the hitch pulls and steers but neither lifts the load nor unloads the wheels (a rigid vertical link between robots and a resource, each on its own floor contacts, makes them chatter and the wheels slip). Grip (action 5 while not gripping) switches on the hitch of a resource that the robot's `gripper` pad touches (a MuJoCo contact; the pad has a 3 cm detection margin that exerts no force), anchored at the resource point that lies at the hitch with both at rest on the floor where they are (the robot's position and yaw with the rest height and tilt measured once from the physics at build, the hitch slide at rest, the resource upright); while gripping, the pad folds away (collides with nothing) and the robot turns freely under the hitch, the resource trailing (or, pushed, leading) at a fixed distance; action 5 while gripping switches the hitch off and the pad back on |
+| Actions | `Discrete(7)`: 0 stop, 1 forward, 2 backward (both wheels at `drive_torque`), 3 turn left, 4 turn right (wheels at -/+ `turn_torque`), 5 grip, 6 release. Grip and release leave the wheels on the robot's last motion command (stop at reset), so a grip with nothing in reach, or a release with nothing held, is a no-op that does not stop the robot |
+| Gripping | one `connect` equality `grip_<i>_<r>` per (robot, resource) pair, inactive in the MJCF: a ball-joint hitch at the robot's axle midpoint (`HITCH`, the point its chassis pitches and turns about), on a `robot_<i>/hitch` body that slides vertically on a soft spring (50 N/m, +-3 cm), so the hitch pulls and steers but neither lifts the load nor unloads the wheels (a rigid vertical link between robots and a resource, each on its own floor contacts, makes them chatter and the wheels slip). Grip (action 5 while holding nothing) switches on the hitch of a resource that the robot's `gripper` pad touches (a MuJoCo contact; the pad has a 3 cm detection margin that exerts no force), anchored at the resource point that lies at the hitch with both at rest on the floor where they are (the robot's position and yaw with the rest height and tilt measured once from the physics at build, the hitch slide at rest, the resource upright); while gripping, the pad folds away (collides with nothing) and the robot turns freely under the hitch, the resource trailing (or, pushed, leading) at a fixed distance; grip while holding is a no-op; release (action 6) switches the hitch off and the pad back on |
 | Heavy | the load is sized by forces, with a margin either way: one robot's wheels stall at 2 x `drive_torque` / 0.08 m = 30 N (their floor traction, 1.2 x about 44 N, is higher, so the motors are the limit), a heavy resource's static friction is `resource_friction` x `heavy_mass` x g = 42 N (1.4 x one robot), two robots stall at 60 N (1.4 x the friction). Alone a robot creeps it by millimetres (MuJoCo's soft friction); two robots hitched to it tow it at about 0.25 m/s, each steering itself by turning under its hitch (tests/test_collection.py checks the margins and the distances) |
 | Physics | timestep 0.01 s, `frame_skip` 10, so one env step is 0.1 s |
-| Observation | `Box(-2, 2, (11 + 5K + 4M,))`, float32, clipped, in blocks: own position / (size/2) (2), heading cos, sin (2), velocity / 1.5 m/s (2), yaw rate / 3 rad/s (1), gripping flag (1), gripped resource is heavy (1), depot position relative to the robot in the robot frame / size (2); for the K = `n_resources_observed` nearest undelivered resources, nearest first: relative positions in the robot frame / size (2K), heavy flags (K), robots other than this one gripping it / 2 (K), present flags (K); for the M = `n_neighbours` nearest robots: relative positions in the robot frame / size (2M), their gripping flags (M), present flags (M). Missing entries are zeros. |
+| Observation | `Box(-2, 2, (13 + 5K + 4M,))`, float32, clipped, in blocks: own position / (size/2) (2), heading cos, sin (2), velocity / 1.5 m/s (2), yaw rate / 3 rad/s (1), holding flag (1), held resource is heavy (1), holding a heavy resource alone (1: nobody else holds it, so it will not move), grip would take hold now (1: holding nothing and the pad touches an undelivered resource), depot position relative to the robot in the robot frame / size (2); for the K = `n_resources_observed` nearest undelivered resources, nearest first: relative positions in the robot frame / size (2K), heavy flags (K), robots other than this one gripping it / 2 (K), present flags (K); for the M = `n_neighbours` nearest robots: relative positions in the robot frame / size (2M), their gripping flags (M), present flags (M). Missing entries are zeros. |
 | State | `Box(-2, 2, (7n + 5R + 2,))`: robot positions / (size/2) (2n), heading cos, sin (2n), velocities / 1.5 (2n), gripping flags (n); resource positions / (size/2) (2R), heavy flags (R), delivered flags (R), number of robots gripping it / 2 (R); depot position / (size/2) (2) |
-| Rewards | per robot and step: `reward_step` (-0.01); `reward_delivery` (+5) to each robot gripping a resource at the step its centre enters the depot disc (a resource pushed in with nobody gripping it pays `reward_delivery / n` to every robot in play instead); `reward_coop` (+2) to each robot gripping a heavy resource that another robot within `d_coop` (3 m) also grips, on steps where that resource gets at least `coop_min_progress` (1 cm) closer to the depot (so holding still pays nothing) |
+| Rewards | per robot and step, the sum of five named terms (`REWARD_TERMS`): **step** `reward_step` (-0.01); **delivery** `reward_delivery` (+5) to each robot gripping a resource at the step its centre enters the depot disc (a resource pushed in with nobody gripping it pays `reward_delivery / n` to every robot in play instead); **coop** `reward_coop` (1 per metre) x the new progress of a heavy resource that this robot and another within `d_coop` (3 m) both hold: how much closer to the depot's edge it got than it has ever been this episode (a record kept whether or not anyone holds it), so holding still, or going back and forth, pays nothing and each metre of its way pays once; **approach** and **carry**: optional potential-based shaping, off by default (`reward_approach`, `reward_carry`, per metre), the step's change of `shaping_potentials()`: with K resources delivered (by anyone), g the arena diagonal and d the farthest a resource can lie beyond the depot's edge, approach = `reward_approach` x (K g + g when holding, else g - the gap from the robot to the reach (radius + 0.28 m pad) of the nearest undelivered resource), carry = `reward_carry` x (K d + d - the held resource's distance beyond the depot edge when holding, else 0). Both are continuous in the motion and only jump on grips, releases and deliveries; a grip (gap ~ 0 to holding) and every delivery never lower them, so the right action is never punished; a release gives back what the grip gave (nothing to farm). The shaped return of an episode telescopes to the potentials' change (undiscounted, as navigation's `reward_progress`): in effect (g `reward_approach` + d `reward_carry`) more per delivery, to every robot. With shaping on, `reward_approach` = `reward_carry` = 0.5 pays about 0.05 per step of driving straight at a resource or towing one home |
 | Delivery | a delivered resource is released (its hitches switched off) and parked at rest at a storage spot outside the east wall; no body is deleted |
 | Termination | none per robot; the episode ends for everyone on success |
 | Truncation | after `max_steps` (600) env steps |
 | Success | every resource delivered |
-| Infos | per robot: `position`, `velocity` (2,), `heading` (yaw, rad), `grip` (index of the gripped resource, -1 for none), `nearest_distance` (to the nearest other robot, inf when alone); shared arrays: `resource_positions` (R, 2), `delivered` (R,), `heavy` (R,), `depot` (2,) |
+| Infos | per robot: `position`, `velocity` (2,), `heading` (yaw, rad), `grip` (index of the gripped resource, -1 for none), `nearest_distance` (to the nearest other robot, inf when alone), `reward_terms` (this step's reward by term: step, delivery, coop, approach, carry; they sum to the reward; `env.reward_terms` has the team's sums of the last step); shared arrays: `resource_positions` (R, 2), `delivered` (R,), `heavy` (R,), `depot` (2,). `env.episode_stats` has `return_<term>` (the team's return of each term) beside `return`, `delivered` and `coop_steps` (robot-steps paid by coop) |
+| Presets | a difficulty ladder from the config (`n_resources`, `n_heavy`, `arena_size`, `max_steps`): `scenarios/collection-easy.yaml` (4 light resources, 10 m arena, 400 steps), the default `scenarios/collection.yaml`, `scenarios/collection-hard.yaml` (12 resources, 5 heavy, 18 m, 800 steps); a preset lists only what it changes from the default; `make_env("collection-easy", ...)`, `iso-mj env collection-easy`, `--scenario collection-easy` |
 | Intents | Collect, Transport, Cooperate, Explore; with `intent_labels`, `infos[agent]["intent"]` is the online rule label (`iso_mj.intent.rules.CollectionLabeller`, an index into `env.intents`) |
 
 Bump the version when rewards, observations or dynamics change: results depend on it.
@@ -47,8 +48,11 @@ from iso_mj.sim import (
 )
 from iso_mj.sim.world import ROBOT_PREFIX
 
-STOP, FORWARD, BACKWARD, LEFT, RIGHT, GRIP = range(6)
+STOP, FORWARD, BACKWARD, LEFT, RIGHT, GRIP, RELEASE = range(7)
+N_ACTIONS = 7
+REWARD_TERMS = ("step", "delivery", "coop", "approach", "carry")  # infos["reward_terms"], episode_stats["return_<term>"]
 ROBOT_RADIUS = 0.3  # the chassis footprint (0.22 x 0.215 half extents) with some room
+PAD_REACH = 0.28  # robot centre to the front of its gripper pad (agents/diff_drive.xml)
 MAX_SPEED = 1.5  # m/s, for scaling observations
 MAX_YAW_RATE = 3.0  # rad/s
 CHASSIS_OFFSET = np.array([0.0, 0.0, 0.1])  # `body` inside the free attachment frame
@@ -84,7 +88,7 @@ def attach_wheeled_robots(arena: mjcf.RootElement, n: int) -> list[str]:
 class ObservationLayout:
     """Column blocks of the collection observation (the spec table's order) and their scales."""
 
-    BASE = 11
+    BASE = 13
 
     def __init__(self, cfg: CollectionConfig):
         K, M = cfg.n_resources_observed, cfg.n_neighbours
@@ -105,7 +109,7 @@ class ObservationLayout:
         scale[0:2] = 2.0 / size
         scale[4:6] = 1.0 / MAX_SPEED
         scale[6] = 1.0 / MAX_YAW_RATE
-        scale[9:11] = 1.0 / size
+        scale[11:13] = 1.0 / size
         scale[self.BASE : self.BASE + 2 * K] = 1.0 / size
         scale[self.BASE + 3 * K : self.BASE + 4 * K] = 0.5
         scale[base : base + 2 * M] = 1.0 / size
@@ -210,7 +214,7 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         # The wheel torques of each action, one (2,) row per action.
         drive, turn = cfg.drive_torque, cfg.turn_torque
         self._wheel_table = np.array(
-            [[0.0, 0.0], [drive, drive], [-drive, -drive], [-turn, turn], [turn, -turn], [0.0, 0.0]]
+            [[0.0, 0.0], [drive, drive], [-drive, -drive], [-turn, turn], [turn, -turn]]
         )
         half = cfg.arena_size / 2.0
         spacing = 2.0 * max(cfg.heavy_radius, cfg.light_radius) + 0.3
@@ -221,16 +225,18 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         )
         self.depot = np.asarray(cfg.depot_position, dtype=np.float64)
         self._layout = ObservationLayout(cfg)
+        corners = np.array([[sx * half, sy * half] for sx in (-1, 1) for sy in (-1, 1)])
+        self._carry_span = float(np.max(np.hypot(*(corners - self.depot).T)) - cfg.depot_radius)  # d_max
+        self._approach_span = float(np.sqrt(2.0) * cfg.arena_size)  # g_max
         self._self_distance = np.diag(np.full(n, np.inf))
         self._rows = np.arange(n)[:, None]
-        self._step_rewards = np.full(n, cfg.reward_step)
         self._eye = np.eye(n, dtype=bool)
         self._measure_rest_pose(model, n)
         self._labeller = CollectionLabeller(n, CollectionParams(d_coop=cfg.d_coop))
         return world
 
     def _make_action_space(self) -> gymnasium.spaces.Discrete:
-        return gymnasium.spaces.Discrete(6)
+        return gymnasium.spaces.Discrete(N_ACTIONS)
 
     def _make_observation_space(self) -> gymnasium.spaces.Box:
         return gymnasium.spaces.Box(-OBS_CLIP, OBS_CLIP, (self._layout.dim,), dtype=np.float32)
@@ -287,37 +293,38 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         data.mocap_pos[self.world.mocap_ids["depot"], :2] = self.depot
         self.grip = np.full(n, -1, dtype=np.int64)
         self.delivered = np.zeros(R, dtype=bool)
+        self._motion = np.full(n, STOP, dtype=np.int64)  # each robot's last wheel command
         self._refresh()
-        self._prev_depot_distance = self._res_depot_distance.copy()
+        self._best_depot_gap = self._depot_gap().copy()  # each resource's record (coop pays beyond it)
+        self._potentials = self.shaping_potentials()
+        self._terms = {term: np.zeros(n) for term in REWARD_TERMS}  # this step's reward by term, per robot
+        self._team_terms = {term: 0.0 for term in REWARD_TERMS}  # their sums over the robots in play
 
     # ------------------------------------------------------------------ step hooks
 
     def _actions_to_ctrl(self, actions: np.ndarray, live: np.ndarray) -> np.ndarray:
         acts = actions.astype(np.int64)
         acts[~live] = STOP
-        toggles = acts == GRIP
-        if toggles.any():
-            self._toggle_grips(np.flatnonzero(toggles))
-        self._ctrl[:] = self._wheel_table[acts].ravel()
+        moving = acts < GRIP
+        self._motion[moving] = acts[moving]  # grip and release keep the wheels' last command
+        releasing = np.flatnonzero((acts == RELEASE) & (self.grip >= 0))
+        if len(releasing):
+            self._release(releasing)
+        gripping = np.flatnonzero((acts == GRIP) & (self.grip < 0))
+        if len(gripping) and self.data.ncon:
+            touching = self.pad_contacts() & ~self.delivered
+            for i in gripping:
+                candidates = np.flatnonzero(touching[i])
+                if len(candidates):
+                    self._hitch(int(i), int(candidates[0]))
+        self._ctrl[:] = self._wheel_table[self._motion].ravel()
         return self._ctrl
 
-    def _toggle_grips(self, robots: np.ndarray) -> None:
-        """Release the robots that grip; the others grip a resource their pad touches."""
-        data, eq = self.data, self._eq_ids
-        holding = self.grip[robots] >= 0
-        released = robots[holding]
-        if len(released):
-            data.eq_active[eq[released, self.grip[released]]] = 0
-            self.grip[released] = -1
-            self._set_pads(released, gripping=False)
-        trying = robots[~holding]
-        if not len(trying) or not data.ncon:
-            return
-        touching = self.pad_contacts()
-        for i in trying:
-            candidates = [r for r in np.flatnonzero(touching[i]) if not self.delivered[r]]
-            if candidates:
-                self._hitch(int(i), int(candidates[0]))
+    def _release(self, robots: np.ndarray) -> None:
+        """Switch off the hitches of `robots` (each holds a resource) and fold their pads back."""
+        self.data.eq_active[self._eq_ids[robots, self.grip[robots]]] = 0
+        self.grip[robots] = -1
+        self._set_pads(robots, gripping=False)
 
     def pad_contacts(self) -> np.ndarray:
         """(n, R) bool: robot i's gripper pad touches resource r (a MuJoCo contact now)."""
@@ -393,42 +400,94 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         self._rest_height = float(robots[0, 2])
 
     def _after_physics(self) -> StepOutcome:
-        cfg = self.config
+        cfg, n = self.config, self._n
         self._refresh()
-        rewards = self._step_rewards.copy()
+        terms = {term: np.zeros(n) for term in REWARD_TERMS}
+        terms["step"][:] = cfg.reward_step
         events = {"delivered": 0.0, "coop_steps": 0.0}
         arrived = self._res_depot_distance < cfg.depot_radius
         arrived &= ~self.delivered
-        if arrived.any():
-            self._deliver(np.flatnonzero(arrived), rewards, events)
+        # Cooperation: new progress of a heavy resource that two robots within d_coop hold,
+        # measured against the closest it has ever been (so each metre pays once).
+        gap = self._depot_gap()
+        gap[arrived] = 0.0  # it made it: the rest of the way counts
+        new = np.maximum(self._best_depot_gap - gap, 0.0)
+        self._best_depot_gap = np.minimum(self._best_depot_gap, gap)
         gripping = self.grip >= 0
         if gripping.sum() >= 2:
             g = self.grip
-            progress = self._prev_depot_distance - self._res_depot_distance
-            partner = (g[:, None] == g[None, :]) & gripping[:, None] & (self._dist < cfg.d_coop)
-            coop = partner.any(axis=1) & self.heavy[g] & (progress[g] >= cfg.coop_min_progress)
+            partner = (g[:, None] == g[None, :]) & gripping[:, None] & gripping[None, :] & (self._dist < cfg.d_coop)
+            coop = partner.any(axis=1) & self.heavy[g] & gripping
             if coop.any():
-                rewards += cfg.reward_coop * coop
-                events["coop_steps"] = float(coop.sum())
-        self._prev_depot_distance = self._res_depot_distance.copy()
+                terms["coop"] = cfg.reward_coop * coop * new[g]
+                events["coop_steps"] = float((coop & (new[g] > 0)).sum())
+        if arrived.any():
+            self._deliver(np.flatnonzero(arrived), terms["delivery"], events)
+        potentials = self.shaping_potentials()
+        terms["approach"] = potentials[0] - self._potentials[0]
+        terms["carry"] = potentials[1] - self._potentials[1]
+        self._potentials = potentials
+        self._terms = terms
+        rewards = terms["step"] + terms["delivery"] + terms["coop"] + terms["approach"] + terms["carry"]
+        live = self._live
+        self._team_terms = {term: float(values[live].sum()) for term, values in terms.items()}
+        for term, value in self._team_terms.items():
+            events[f"return_{term}"] = value
         return StepOutcome(
-            rewards=rewards, terminated=np.zeros(self._n, dtype=bool), success=bool(self.delivered.all()),
+            rewards=rewards, terminated=np.zeros(n, dtype=bool), success=bool(self.delivered.all()),
             events=events,
         )
 
-    def _deliver(self, arrived: np.ndarray, rewards: np.ndarray, events: dict[str, float]) -> None:
-        """Pay for, release and park the resources that just entered the depot."""
+    def _depot_gap(self) -> np.ndarray:
+        """(R,) each resource centre's distance beyond the depot's edge (0 inside)."""
+        return np.maximum(self._res_depot_distance - self.config.depot_radius, 0.0)
+
+    def shaping_potentials(self) -> np.ndarray:
+        """(2, n) the shaping potentials (approach, carry) of each robot, already scaled by
+        `reward_approach` and `reward_carry`: a ladder that only climbs on the right actions.
+
+        With K resources delivered so far (by anyone), g = arena diagonal, d = the farthest
+        a resource can be from the depot's edge:
+            approach = reward_approach * (K g + (g if holding else g - gap to the nearest
+                       undelivered resource's reach, g when none is left))
+            carry    = reward_carry * (K d + (d - held resource's distance beyond the depot
+                       edge if holding else 0))
+        Gripping (gap ~ 0 -> holding) and every delivery never lower either; only a release
+        takes back what the grip gave. The shaping reward is the step's change of each."""
+        cfg, n = self.config, self._n
+        out = np.zeros((2, n))
+        if not (cfg.reward_approach or cfg.reward_carry):
+            return out
+        K = float(self.delivered.sum())
+        holding = self.grip >= 0
+        if cfg.reward_approach:
+            g = self._approach_span
+            free = np.flatnonzero(~self.delivered)
+            if len(free):
+                rel = self.resource_positions[free][None, :, :] - self.positions[:, None, :]
+                reach = np.hypot(rel[..., 0], rel[..., 1]) - self.resource_radii[free][None, :] - PAD_REACH
+                gap = np.clip(reach.min(axis=1), 0.0, g)
+            else:
+                gap = np.full(n, g)
+            out[0] = cfg.reward_approach * (K * g + np.where(holding, g, g - gap))
+        if cfg.reward_carry:
+            d = self._carry_span
+            held_gap = self._depot_gap()[np.maximum(self.grip, 0)]
+            out[1] = cfg.reward_carry * (K * d + np.where(holding, d - np.minimum(held_gap, d), 0.0))
+        return out
+
+    def _deliver(self, arrived: np.ndarray, delivery: np.ndarray, events: dict[str, float]) -> None:
+        """Pay for (into `delivery`, per robot), release and park the resources that just
+        entered the depot."""
         cfg, data = self.config, self.data
         live = self._live
         for r in arrived:
             holders = np.flatnonzero(self.grip == r)
             if len(holders):
-                rewards[holders] += cfg.reward_delivery
-                data.eq_active[self._eq_ids[holders, r]] = 0
-                self.grip[holders] = -1
-                self._set_pads(holders, gripping=False)
+                delivery[holders] += cfg.reward_delivery
+                self._release(holders)
             else:
-                rewards[live] += cfg.reward_delivery / self._n
+                delivery[live] += cfg.reward_delivery / self._n
         self.delivered[arrived] = True
         events["delivered"] = float(len(arrived))
         res_q = data.qpos[self._res_q].reshape(-1, QPOS_PER_RESOURCE)
@@ -459,6 +518,12 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         self._dist += self._self_distance
 
     @property
+    def reward_terms(self) -> dict[str, float]:
+        """The last step's team reward (robots in play) by term (`REWARD_TERMS`); per robot
+        in `infos[agent]["reward_terms"]`."""
+        return dict(self._team_terms)
+
+    @property
     def headings(self) -> np.ndarray:
         """(n,) yaw of each robot (rad)."""
         return np.arctan2(self.cos_sin[:, 1], self.cos_sin[:, 0])
@@ -478,19 +543,22 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         obs[:, 4:6] = self.velocities
         obs[:, 6] = self.yaw_rates
         obs[:, 7] = gripping
-        obs[:, 8] = gripping & self.heavy[self.grip]
+        held_heavy = gripping & self.heavy[self.grip]
+        obs[:, 8] = held_heavy
+        holders = np.bincount(self.grip[gripping], minlength=R)
+        obs[:, 9] = held_heavy & (holders[self.grip] == 1)  # holding a heavy resource alone: it will not move
+        obs[:, 10] = ~gripping & (self.pad_contacts() & ~self.delivered).any(axis=1)  # GRIP would take hold now
         # One rotation for the depot and every resource offset together.
         targets = np.concatenate([self.depot[None], self.resource_positions])
         rel = self._to_robot_frame(targets[None, :, :] - self.positions[:, None, :])
-        obs[:, 9:11] = rel[:, 0]
+        obs[:, 11:13] = rel[:, 0]
         if L.k:
             res_rel = rel[:, 1:]
             distance = np.hypot(res_rel[..., 0], res_rel[..., 1])
             distance[:, self.delivered] = np.inf
             nearest = np.argsort(distance, axis=1)[:, : L.k]
             present = ~self.delivered[nearest]
-            counts = np.bincount(self.grip[gripping], minlength=R)
-            others = counts[nearest] - (self.grip[:, None] == nearest)
+            others = holders[nearest] - (self.grip[:, None] == nearest)
             obs[:, L.res_pos] = (res_rel[self._rows, nearest] * present[..., None]).reshape(n, -1)
             obs[:, L.res_heavy] = self.heavy[nearest] & present
             obs[:, L.res_others] = others * present
@@ -510,6 +578,7 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         headings = self.headings.tolist()
         grips = self.grip.tolist()
         near = nearest.tolist()
+        terms = {term: values.tolist() for term, values in self._terms.items()}
         shared = {
             "resource_positions": self.resource_positions,
             "delivered": self.delivered.copy(),
@@ -523,6 +592,7 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
                 "heading": headings[i],
                 "grip": grips[i],
                 "nearest_distance": near[i],
+                "reward_terms": {term: values[i] for term, values in terms.items()},
                 **shared,
             }
             for i in range(self._n)

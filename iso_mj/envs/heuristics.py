@@ -154,7 +154,6 @@ class _CollectionPlan:
 
 _collection_plans: "weakref.WeakKeyDictionary[MujocoParallelEnv, _CollectionPlan]" = weakref.WeakKeyDictionary()
 
-PAD_REACH = 0.28  # robot centre to the front of its gripper pad (agents/diff_drive.xml)
 PAIR_OFFSET = 0.26  # the two robots of a heavy pair sit this far either side of its axis
 
 
@@ -243,7 +242,7 @@ def collection_heuristic(env: MujocoParallelEnv) -> dict:
     Travel bends away from robots and resources, and robots that carry nothing give
     carrying ones a wide berth; a robot that drives without getting anywhere backs off.
     """
-    from iso_mj.envs.collection import BACKWARD, FORWARD, GRIP, LEFT, RIGHT, STOP
+    from iso_mj.envs.collection import BACKWARD, FORWARD, GRIP, LEFT, PAD_REACH, RELEASE, RIGHT, STOP
 
     n = env.n_agents
     plan = _collection_plans.get(env)
@@ -284,7 +283,7 @@ def collection_heuristic(env: MujocoParallelEnv) -> dict:
                     plan.tow_best[r], plan.tow_still[r] = distance, 0
                 plan.tow_still[r] = plan.tow_still.get(r, 0) + 1
                 if plan.tow_still[r] > 120:  # both ends (about 60 steps each): let go and dock again
-                    actions[i] = GRIP
+                    actions[i] = RELEASE
                     if plan.tow_still[r] > 121:
                         plan.tow_best.pop(r), plan.tow_still.pop(r)
                     continue
