@@ -47,16 +47,31 @@ from typing import ClassVar
 import numpy as np
 import torch
 import torch.nn.functional as F
-from pydantic import Field, model_validator
+from pydantic import Field, create_model, model_validator
 from torch import Tensor, nn
 
-from iso_mj.learners.base import ActOutput, EnvSpec, register
+from iso_mj.learners.base import ActOutput, EnvSpec, LearnerConfig, register
 from iso_mj.learners.mappo import MAPPO, MAPPOConfig
 
 __all__ = ["MAT", "MATConfig", "MATDecoder", "MATEncoder"]
 
 
-class MATConfig(MAPPOConfig):
+class _PPOSettings(LearnerConfig):
+    """MAPPO's network fields are not MAT's: MAPPO's __init__ reads them for its MLPs, which MAT replaces."""
+
+    actor_hidden: ClassVar[tuple[int, ...]] = ()
+    critic_hidden: ClassVar[tuple[int, ...]] = ()
+    activation: ClassVar[str] = "tanh"
+    agent_id: ClassVar[bool] = False
+
+
+# MAPPO's PPO settings (descriptions and bounds as there), without its network fields
+_PPO = create_model("_PPO", __base__=_PPOSettings, **{
+    k: (f.annotation, f) for k, f in MAPPOConfig.model_fields.items()
+    if k not in ("actor_hidden", "critic_hidden", "activation", "agent_id")})
+
+
+class MATConfig(_PPO):
     """MAT hyperparameters: Table 6 (d_model 128, 4 heads, 2 layers), the rest the MAT code's defaults."""
 
     d_model: int = Field(128, ge=1, description="Transformer width (Table 6: 128).")
