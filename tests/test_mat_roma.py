@@ -10,11 +10,12 @@ import gymnasium
 import numpy as np
 import pytest
 import torch
+from pettingzoo import ParallelEnv
 from typer.testing import CliRunner
 
 from iso_mj.cli import app
 from iso_mj.envs import make_env
-from iso_mj.experiment.runner import env_spec
+from iso_mj.experiment.runner import env_spec, train
 from iso_mj.learners.base import _MODULES, EnvSpec, Transition, make_learner
 from iso_mj.learners.roma import role_losses
 
@@ -93,8 +94,7 @@ def test_mat_acting_auto_regressively_agrees_with_the_teacher_forced_pass(box):
             raw = torch.as_tensor(mat._from_env(greedy))
             means = mat.decode(o, raw, m).numpy()
             np.testing.assert_allclose(np.clip(means, -1, 1), greedy, atol=1e-5)
-    # a sampled act: the stored samples are what the decoder read, and the PPO log-probs of a
-    # teacher-forced pass reproduce them (here: differ from the greedy ones somewhere)
+    # and sampling explores: somewhere it differs from the greedy actions
     sampled = mat.act(obs, masks, explore=True).actions
     assert not np.array_equal(sampled, greedy)
 
@@ -147,6 +147,46 @@ def test_mat_update_runs_and_changes_both_nets():
     n_enc = len(list(mat.encoder.parameters()))
     moved = [not torch.equal(x, y) for x, y in zip(before, [*mat.encoder.parameters(), *mat.decoder.parameters()])]
     assert any(moved[:n_enc]) and any(moved[n_enc:])  # the critic's optimiser and the actor's both stepped
+
+
+class FollowTheLeader(ParallelEnv):
+    """Two agents, 6 steps, Discrete(3), noise observations: agent 0 is paid for action 2, agent 1
+    for doing what agent 0 does (a team that acts in order can condition on the leader)."""
+
+    metadata = {"name": "follow_the_leader_v0"}
+    possible_agents = ["a", "b"]
+
+    def observation_space(self, agent):
+        return gymnasium.spaces.Box(-5.0, 5.0, (3,), np.float32)
+
+    def action_space(self, agent):
+        return gymnasium.spaces.Discrete(3)
+
+    def _o(self):
+        return {a: self.rng.standard_normal(3).astype(np.float32) for a in self.agents}
+
+    def reset(self, seed=None, options=None):
+        self.rng = np.random.default_rng(seed)
+        self.agents, self.t = list(self.possible_agents), 0
+        return self._o(), {a: {} for a in self.agents}
+
+    def step(self, actions):
+        self.t += 1
+        a, b = int(actions["a"]), int(actions["b"])
+        rew = {"a": float(a == 2), "b": float(b == a)}
+        obs = self._o()
+        done = self.t >= 6
+        self.agents = [] if done else self.agents
+        return obs, rew, {k: False for k in obs}, {k: done for k in obs}, {k: {} for k in obs}
+
+
+def test_mat_learns_to_lead_and_follow(tmp_path):
+    cfg = dict(d_model=16, heads=2, layers=1, rollout_length=24, epochs=4, minibatches=2, lr_actor=3e-3, lr_critic=3e-3)
+    run = {"num_envs": 2, "eval_episodes": 4}
+    before = train(lambda i: FollowTheLeader(), "mat", {**run, "steps": 1, "eval_every": 1}, cfg, out=tmp_path / "a")
+    after = train(lambda i: FollowTheLeader(), "mat", {**run, "steps": 1536, "eval_every": 1536}, cfg, out=tmp_path / "b")
+    assert before["acr"] < 12  # greedy at init: one arbitrary action each, not both paid
+    assert after["acr"] == 12.0  # 2 agents x 6 steps, both paid at every step
 
 
 # ---------------------------------------------------------------------------------------- ROMA
