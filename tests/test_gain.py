@@ -362,3 +362,82 @@ def test_config_validation():
         GAINConfig(attention="star")
     with pytest.raises(ValueError, match="obs_dim"):
         GAIN(GAINConfig())
+
+
+# ---------------------------------------------------------------------------
+# Trainer options: metrics, regularisation, early stopping, test set
+# ---------------------------------------------------------------------------
+
+
+def test_classification_metrics_macro_f1_by_hand():
+    from iso_mj.models.gain_training import classification_metrics
+
+    y = np.array([0, 0, 0, 1, 1, 2])
+    p = np.array([0, 0, 1, 1, 0, 0])
+    m = classification_metrics(y, p, ["a", "b", "c", "d"])  # "d" has no support: left out of the macro mean
+    f1_a = 2 * (2 / 4) * (2 / 3) / (2 / 4 + 2 / 3)
+    f1_b = 2 * (1 / 2) * (1 / 2) / 1.0
+    assert m["per_class"]["a"]["f1"] == pytest.approx(f1_a)
+    assert m["per_class"]["c"]["f1"] == 0.0
+    assert m["macro_f1"] == pytest.approx((f1_a + f1_b + 0.0) / 3)
+    assert m["macro_recall"] == pytest.approx((2 / 3 + 1 / 2 + 0) / 3)
+
+
+def test_label_smoothing_term_matches_its_formula():
+    from iso_mj.models.gain_training import _smoothing_term
+
+    torch.manual_seed(0)
+    logits = torch.randn(2, 3, 4, dtype=torch.float64)
+    labels = torch.tensor([[0, 3, -1], [2, 1, 1]])
+    mask = torch.tensor([[True, True, True], [True, False, True]])
+    eps = 0.2
+    logp = torch.log_softmax(logits, -1)
+    sel = mask & (labels >= 0)
+    ce = -logp[sel].gather(-1, labels[sel][:, None]).squeeze(-1)
+    smoothed = ((1 - eps) * ce + eps * (-logp[sel].mean(-1))).mean()
+    assert float(ce.mean() + _smoothing_term(logits, labels, mask, eps)) == pytest.approx(float(smoothed))
+
+
+def test_regularised_training_with_test_set_and_time_budget(tmp_path, one_thread):
+    data = synthetic_dataset(tmp_path / "d.npz", n_episodes=12, T=10)
+    test = synthetic_dataset(tmp_path / "t.npz", n_episodes=4, T=10, seed=5)
+    cfg = GAINConfig(hidden=8, heads=2, layers=2)
+    kw = dict(epochs=3, batch=4, patience=5, seed=1, window=10, burn_in=0, progress=False, weight_decay=0.01,
+              dropout=0.2, label_smoothing=0.1, obs_noise=0.05, select="macro_f1", lr_decay=0.5, lr_patience=1)
+    a = train_gain(data, tmp_path / "a", cfg, test_path=test, **kw)
+    b = train_gain(data, tmp_path / "b", cfg, test_path=test, **kw)
+    assert a["history"] == b["history"]  # deterministic with every regulariser on
+    assert a["held_out"] == "test" and a["accuracy"] == a["test"]["accuracy"]
+    assert a["test"]["n"] == int((load_intent_dataset(test).labels >= 0).sum())
+    assert a["training"]["dropout"] == 0.2 and a["best_val"]["select"] == "macro_f1"
+    # The dropout hooks are gone: the saved model is deterministic in train mode too.
+    m, _ = load_gain_checkpoint(a["checkpoint"])
+    assert not any(mod._forward_pre_hooks for mod in m.modules())
+    ds = load_intent_dataset(test)
+    obs = torch.from_numpy(ds.obs[None, :10])
+    mask = torch.from_numpy(ds.alive[None, :10])
+    m.train()
+    torch.testing.assert_close(m.forward_sequence(obs, mask).logits, m.forward_sequence(obs, mask).logits)
+    # A time budget of zero stops after the first epoch, and says so.
+    c = train_gain(data, tmp_path / "c", cfg, **{**kw, "max_seconds": 0.0})
+    assert len(c["history"]) == 1 and c["stopped"].startswith("time budget")
+    with pytest.raises(ValueError, match="select"):
+        train_gain(data, tmp_path / "d", cfg, **{**kw, "select": "f2"})
+    with pytest.raises(ValueError, match="dropout"):
+        train_gain(data, tmp_path / "e", cfg, **{**kw, "dropout": 1.0})
+
+
+def test_dropout_hooks_act_in_training_mode_only():
+    from iso_mj.models.gain_training import _add_dropout
+
+    m = model(small("dense", layers=2)).float()
+    obs = torch.randn(2, 3, 5)
+    hooks = _add_dropout(m, 0.5)
+    m.train()
+    assert not torch.equal(m(obs).logits, m(obs).logits)
+    m.eval()
+    torch.testing.assert_close(m(obs).logits, m(obs).logits)
+    for h in hooks:
+        h.remove()
+    m.train()
+    torch.testing.assert_close(m(obs).logits, m(obs).logits)

@@ -7,7 +7,9 @@ from pathlib import Path
 from iso_mj.envs.base import MujocoParallelEnv
 from iso_mj.envs.heuristics import Policy, heuristic_for, random_policy
 
-POLICY_HELP = "heuristic | random | noisy[:EPS] (heuristic, each action random with prob. EPS, default 0.3) | PATH to a training checkpoint"
+POLICY_HELP = ("heuristic | random | noisy[:EPS] (heuristic, each action random with prob. EPS, default 0.3) | "
+               "mix[:CHECKPOINT] (data-gathering mix: waits, yields, detours over the heuristic or a checkpoint) | "
+               "PATH to a training checkpoint")
 
 
 def noisy(policy: Policy, epsilon: float) -> Policy:
@@ -42,6 +44,10 @@ def resolve_policy(spec: str, env: MujocoParallelEnv) -> Policy:
         except ValueError:
             raise ValueError(f"noisy policy: {epsilon!r} is not a number; use e.g. noisy:0.3") from None
         return noisy(heuristic_for(env.world_name), value)
+    if spec == "mix" or spec.startswith("mix:"):  # data-gathering mixes (iso_mj.intent.gathering)
+        from iso_mj.intent.gathering import mix_policy
+
+        return mix_policy(env, spec.partition(":")[2] or None)
     path = Path(spec)
     if path.exists():
         from iso_mj.experiment.checkpoints import load_policy

@@ -19,9 +19,37 @@ meta           JSON str          world, intents, n_agents, obs_dim, version
 Training: episodes are cut into windows of ``window`` steps (truncated BPTT);
 each window is prefixed by up to ``burn_in`` earlier steps of its episode that
 warm the GRU up and carry no loss.  The GRU state is zero at a window's first
-row.  Validation loss (same windows) drives early stopping; the best state is
+row.  Validation (same windows) drives early stopping; the best state is
 checkpointed.  Final metrics run the GRU over whole episodes with the hidden
 state carried, as when acting.
+
+Three data roles, never mixed: the *training* episodes; the *validation*
+episodes (``val_path``, or a seeded share of the training file), which choose
+the epoch (early stopping) and nothing else; the *test* episodes
+(``test_path``, a data set of other seeds), on which the held-out figures are
+reported.  Without a test set the validation figures are the held-out ones
+(and are optimistic by the choice of epoch).
+
+Regularisation (all off by default, so that a plain call trains as before):
+
+* ``weight_decay``: decoupled weight decay (AdamW) on the weights, not on
+  biases, LayerNorm gains or the observation normalisation buffers;
+* ``dropout``: dropout on the node features entering every graph layer after
+  the first and the intention head (forward pre-hooks on those modules, active
+  in training mode only and removed afterwards: the network file is untouched
+  and a checkpoint holds no dropout);
+* ``label_smoothing`` eps: the cross-entropy term becomes
+  ``(1 - eps) CE + eps * mean_c(-log p_c)`` over the labelled agents (the KL
+  term of the intention loss is unchanged);
+* ``obs_noise`` sigma: Gaussian noise of sigma training standard deviations
+  added to every observation feature of a training batch.
+
+Early stopping: ``select`` names the validation figure that picks the best
+epoch ("loss", "accuracy" or "macro_f1"); training stops after ``patience``
+epochs without an improvement of more than ``min_delta``, or when
+``max_seconds`` of training have passed (the best epoch so far is kept).
+``lr_decay`` < 1 multiplies the learning rate by that factor after every
+``lr_patience`` epochs without improvement.
 """
 
 from __future__ import annotations
@@ -175,7 +203,10 @@ def load_gain_checkpoint(path: str | os.PathLike, map_location: str | torch.devi
 
 
 def classification_metrics(y_true: np.ndarray, y_pred: np.ndarray, intents: list[str]) -> dict:
-    """Accuracy, majority-class rate, per-class precision/recall/support, confusion [true][pred]."""
+    """Accuracy, majority-class rate, per-class precision/recall/F1/support, confusion [true][pred].
+
+    ``macro_f1`` and ``macro_recall`` average over the classes present in ``y_true``
+    (a class with no support has no recall to average)."""
     C = len(intents)
     y_true = np.asarray(y_true, dtype=np.int64)
     y_pred = np.asarray(y_pred, dtype=np.int64)
@@ -186,16 +217,20 @@ def classification_metrics(y_true: np.ndarray, y_pred: np.ndarray, intents: list
     support = conf.sum(1)
     predicted = conf.sum(0)
     per_class = {}
+    f1s = []
     for c, name in enumerate(intents):
-        per_class[name] = {
-            "precision": float(tp[c] / predicted[c]) if predicted[c] else 0.0,
-            "recall": float(tp[c] / support[c]) if support[c] else 0.0,
-            "support": int(support[c]),
-        }
+        precision = float(tp[c] / predicted[c]) if predicted[c] else 0.0
+        recall = float(tp[c] / support[c]) if support[c] else 0.0
+        f1 = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
+        per_class[name] = {"precision": precision, "recall": recall, "f1": f1, "support": int(support[c])}
+        if support[c]:
+            f1s.append(f1)
     return {
         "n": n,
         "accuracy": float(tp.sum() / n) if n else 0.0,
         "majority_rate": float(support.max() / n) if n else 0.0,
+        "macro_f1": float(np.mean(f1s)) if f1s else 0.0,
+        "macro_recall": float(np.mean([per_class[k]["recall"] for k, c in zip(intents, support) if c])) if n else 0.0,
         "per_class": per_class,
         "confusion": conf.tolist(),
         "intents": list(intents),
@@ -256,10 +291,13 @@ def _predict_episodes(
     return np.concatenate(ys), np.concatenate(ps), tot / max(1, n)
 
 
-def _window_loss(model: GAIN, data: _Tensors, idx: np.ndarray, keep: np.ndarray, batch: int) -> float:
-    """Mean per-agent loss over windows (weighted by labelled agents)."""
+def _window_eval(model: GAIN, data: _Tensors, idx: np.ndarray, keep: np.ndarray, batch: int
+                 ) -> tuple[float, np.ndarray, np.ndarray]:
+    """Mean per-agent loss over windows (weighted by labelled agents), and the labelled
+    (y_true, y_pred) of the loss-carrying steps."""
     model.eval()
     tot, n = 0.0, 0
+    ys, ps = [], []
     with torch.no_grad():
         for b0 in range(0, len(idx), batch):
             obs, mask, pos, labels = data.batch(idx[b0 : b0 + batch], keep[b0 : b0 + batch])
@@ -268,7 +306,54 @@ def _window_loss(model: GAIN, data: _Tensors, idx: np.ndarray, keep: np.ndarray,
             w = max(1, st["n_labelled"])
             tot += float(loss.detach()) * w
             n += w
-    return tot / max(1, n)
+            sel = mask & (labels >= 0)
+            ys.append(labels[sel].cpu().numpy())
+            ps.append(out.logits.argmax(-1)[sel].cpu().numpy())
+    y = np.concatenate(ys) if ys else np.zeros(0, np.int64)
+    p = np.concatenate(ps) if ps else np.zeros(0, np.int64)
+    return tot / max(1, n), y, p
+
+
+def _window_loss(model: GAIN, data: _Tensors, idx: np.ndarray, keep: np.ndarray, batch: int) -> float:
+    """Mean per-agent loss over windows (weighted by labelled agents)."""
+    return _window_eval(model, data, idx, keep, batch)[0]
+
+
+def _smoothing_term(logits: torch.Tensor, labels: torch.Tensor, mask: torch.Tensor, eps: float) -> torch.Tensor:
+    """What label smoothing adds to the mean CE: eps * mean over labelled agents of
+    (mean_c(-log p_c) - CE), so that CE becomes (1 - eps) CE + eps mean_c(-log p_c)."""
+    lab = mask & (labels >= 0)
+    if not bool(lab.any()):
+        return logits.new_zeros(())
+    logp = torch.log_softmax(logits[lab], -1)
+    ce = -logp.gather(-1, labels[lab][:, None]).squeeze(-1)
+    return eps * (-logp.mean(-1) - ce).mean()
+
+
+def _add_dropout(model: GAIN, p: float) -> list:
+    """Dropout on the features entering graph layers 2.. and the intention head (training
+    mode only); returns the hook handles to remove."""
+    if p <= 0:
+        return []
+
+    def hook(module, args):
+        if not module.training:
+            return None
+        return (torch.nn.functional.dropout(args[0], p, True), *args[1:])
+
+    targets = [*list(model.layers)[1:], model.intent_head]
+    return [m.register_forward_pre_hook(hook) for m in targets]
+
+
+def _param_groups(model: GAIN, weight_decay: float) -> list[dict]:
+    """Weight decay on weight matrices only (not biases, LayerNorm gains, buffers)."""
+    decay, plain = [], []
+    for name, prm in model.named_parameters():
+        (decay if prm.dim() >= 2 else plain).append(prm)
+    return [{"params": decay, "weight_decay": weight_decay}, {"params": plain, "weight_decay": 0.0}]
+
+
+SELECT = ("loss", "accuracy", "macro_f1")
 
 
 def _resolve_device(device: str | torch.device | None) -> torch.device:
@@ -294,6 +379,7 @@ def train_gain(
     config: GAINConfig | None = None,
     val_path: str | os.PathLike | None = None,
     *,
+    test_path: str | os.PathLike | None = None,
     epochs: int = 50,
     batch: int = 32,
     lr: float = 5e-4,
@@ -303,6 +389,15 @@ def train_gain(
     burn_in: int = 8,
     val_fraction: float = 0.2,
     grad_clip: float = 1.0,
+    weight_decay: float = 0.0,
+    dropout: float = 0.0,
+    label_smoothing: float = 0.0,
+    obs_noise: float = 0.0,
+    select: str = "loss",
+    min_delta: float = 1e-6,
+    max_seconds: float | None = None,
+    lr_decay: float = 1.0,
+    lr_patience: int = 2,
     device: str | torch.device | None = None,
     progress: bool = True,
     on_epoch: Callable[[dict], None] | None = None,
@@ -312,16 +407,32 @@ def train_gain(
     ``config``'s obs_dim / n_intents are filled from the data (a non-zero
     value that disagrees raises).  Validation: ``val_path`` if given, else a
     ``val_fraction`` share of the episodes (at least one when there are two or
-    more; split by a ``seed``-ed shuffle).  Adam with lr (Table 5's intent
-    learning rate 5e-4), gradient clipping, early stopping after ``patience``
-    epochs without a better validation loss; the best weights are kept.
-    ``on_epoch`` gets {"epoch", "train/loss", "val/loss", ...} after every
-    epoch.  Deterministic for a given seed on CPU.
+    more; split by a ``seed``-ed shuffle).  ``test_path``: a held-out data set
+    reported as "test" (and as the headline "accuracy"), never used to choose
+    anything.  Adam with lr (Table 5's intent learning rate 5e-4; AdamW when
+    ``weight_decay`` > 0), gradient clipping, the regularisers and early
+    stopping of the module docstring; the best weights are kept.
+    ``on_epoch`` gets {"epoch", "train/loss", "val/loss", "val/accuracy",
+    "val/macro_f1", "lr"} after every epoch.  Deterministic for a
+    given seed on CPU (``max_seconds`` aside, which stops by the clock).
 
     Returns the metrics dict written to metrics.json: "val" (accuracy,
-    majority_rate, per_class, confusion, ...), "train" (same on the training
-    episodes), "history", "best_epoch", "config", "checkpoint", "data".
+    majority_rate, macro_f1, per_class, confusion, ...), "train" (same on the
+    training episodes), "test" (with ``test_path``), "history", "best_epoch",
+    "stopped" (why training ended), "training" (the settings), "config",
+    "checkpoint", "data", "provenance".
     """
+    import time
+
+    if select not in SELECT:
+        raise ValueError(f"select must be one of {SELECT}, got {select!r}")
+    for name, value in (("dropout", dropout), ("label_smoothing", label_smoothing)):
+        if not 0.0 <= value < 1.0:
+            raise ValueError(f"{name} must be in [0, 1), got {value}")
+    if weight_decay < 0 or obs_noise < 0:
+        raise ValueError("weight_decay and obs_noise must be >= 0")
+    if not 0.0 < lr_decay <= 1.0:
+        raise ValueError(f"lr_decay must be in (0, 1], got {lr_decay}")
     _seed_everything(seed)
     dev = _resolve_device(device)
     out = Path(out_dir)
@@ -335,14 +446,18 @@ def train_gain(
             raise ValueError(f"config.{name}={have} but the data set {ds.path} has {want}")
     config = replace(config, obs_dim=d, n_intents=C)
 
+    def matching(path) -> IntentDataset:
+        other = load_intent_dataset(path)
+        if other.intents != ds.intents or other.obs.shape[1:] != ds.obs.shape[1:]:
+            raise ValueError(
+                f"data set {path} does not match training set: intents {other.intents} vs {ds.intents}, "
+                f"obs {other.obs.shape[1:]} vs {ds.obs.shape[1:]}"
+            )
+        return other
+
     train_eps = ds.episodes()
     if val_path is not None:
-        vds = load_intent_dataset(val_path)
-        if vds.intents != ds.intents or vds.obs.shape[1:] != ds.obs.shape[1:]:
-            raise ValueError(
-                f"validation set {val_path} does not match training set: intents {vds.intents} vs {ds.intents}, "
-                f"obs {vds.obs.shape[1:]} vs {ds.obs.shape[1:]}"
-            )
+        vds = matching(val_path)
         train_rows = list(train_eps.values())
         val_rows = list(vds.episodes().values())
     else:
@@ -354,6 +469,7 @@ def train_gain(
         val_ids = {ids[k] for k in perm[:n_val]}
         train_rows = [train_eps[e] for e in ids if e not in val_ids]
         val_rows = [train_eps[e] for e in ids if e in val_ids]
+    tds = matching(test_path) if test_path is not None else None
 
     model = GAIN(config).to(dev)
     train_flat = np.concatenate(train_rows)
@@ -367,13 +483,20 @@ def train_gain(
     vdata = tdata if vds is ds else _Tensors(vds, dev)
     t_idx, t_keep = _windows(train_rows, window, burn_in)
     v_idx, v_keep = _windows(val_rows, window, burn_in)
-    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    groups = _param_groups(model, weight_decay)
+    opt = torch.optim.AdamW(groups, lr=lr) if weight_decay > 0 else torch.optim.Adam(model.parameters(), lr=lr)
     gen = np.random.default_rng(seed)
+    noise_gen = torch.Generator(device=dev).manual_seed(seed)
+    hooks = _add_dropout(model, dropout)
 
     ckpt = out / "gain.pt"
     history: list[dict] = []
-    best, best_epoch, bad = float("inf"), -1, 0
+    epoch_seconds: list[float] = []  # apart from the history, which is deterministic
+    sign = 1.0 if select == "loss" else -1.0  # minimise loss, maximise accuracy / macro-F1
+    best, best_epoch, bad, since_decay = float("inf"), -1, 0, 0
     best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    stopped = "epochs"
+    t0 = time.perf_counter()
     from tqdm.auto import tqdm
 
     bar = tqdm(range(1, epochs + 1), desc="gain train", unit="epoch", disable=not progress)
@@ -384,8 +507,13 @@ def train_gain(
         for b0 in range(0, len(order), batch):
             sel = order[b0 : b0 + batch]
             obs, mask, pos, labels = tdata.batch(t_idx[sel], t_keep[sel])
+            if obs_noise:
+                noise = torch.randn(obs.shape, generator=noise_gen, device=dev, dtype=obs.dtype)
+                obs = obs + obs_noise * model.obs_scale * noise
             outp = model.forward_sequence(obs, mask=mask, positions=pos)
             loss, st = model.loss(outp, labels, mask)
+            if label_smoothing:
+                loss = loss + _smoothing_term(outp.logits, labels, mask, label_smoothing)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             if grad_clip:
@@ -395,21 +523,42 @@ def train_gain(
             tot += float(loss.detach()) * w
             n += w
         train_loss = tot / max(1, n)
-        val_loss = _window_loss(model, vdata, v_idx, v_keep, batch) if len(v_idx) else train_loss
-        rec = {"epoch": epoch, "train/loss": train_loss, "val/loss": val_loss}
+        if len(v_idx):
+            val_loss, yv, pv = _window_eval(model, vdata, v_idx, v_keep, batch)
+            vm = classification_metrics(yv, pv, ds.intents)
+        else:
+            val_loss, vm = train_loss, {"accuracy": float("nan"), "macro_f1": float("nan")}
+        rec = {"epoch": epoch, "train/loss": train_loss, "val/loss": val_loss, "val/accuracy": vm["accuracy"],
+               "val/macro_f1": vm["macro_f1"], "lr": opt.param_groups[0]["lr"]}
         history.append(rec)
-        if val_loss < best - 1e-6:
-            best, best_epoch, bad = val_loss, epoch, 0
+        epoch_seconds.append(round(time.perf_counter() - t0, 2))
+        score = sign * {"loss": val_loss, "accuracy": vm["accuracy"], "macro_f1": vm["macro_f1"]}[select]
+        if select != "loss" and not len(v_idx):
+            score = train_loss
+        if score < best - min_delta:
+            best, best_epoch, bad, since_decay = score, epoch, 0, 0
             best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
             save_gain_checkpoint(ckpt, model, ds.intents, {"epoch": epoch, "val_loss": val_loss, "meta": ds.meta})
         else:
             bad += 1
+            since_decay += 1
+            if lr_decay < 1.0 and since_decay >= lr_patience:
+                for g in opt.param_groups:
+                    g["lr"] *= lr_decay
+                since_decay = 0
         bar.set_postfix(train=f"{train_loss:.4f}", val=f"{val_loss:.4f}", best=best_epoch)
         if on_epoch is not None:
             on_epoch(rec)
         if bad >= patience:
+            stopped = f"patience ({patience} epochs without a better validation {select})"
+            break
+        if max_seconds is not None and time.perf_counter() - t0 >= max_seconds:
+            stopped = f"time budget ({max_seconds:g} s)"
             break
     bar.close()
+    for h in hooks:
+        h.remove()
+    train_seconds = time.perf_counter() - t0
     model.load_state_dict(best_state)
     if best_epoch < 0:  # no epoch ran
         save_gain_checkpoint(ckpt, model, ds.intents, {"epoch": 0, "meta": ds.meta})
@@ -421,19 +570,39 @@ def train_gain(
     result = {
         "val": val_metrics,
         "train": train_metrics,
-        "accuracy": val_metrics["accuracy"],
+    }
+    if tds is not None:
+        yx, px, lx = _predict_episodes(model, _Tensors(tds, dev), list(tds.episodes().values()), batch)
+        result["test"] = {**classification_metrics(yx, px, ds.intents), "loss": lx}
+    held = result.get("test", val_metrics)
+    result.update({
+        "accuracy": held["accuracy"],
+        "macro_f1": held["macro_f1"],
+        "held_out": "test" if tds is not None else "val",
         "history": history,
         "best_epoch": best_epoch,
-        "best_val_loss": best,
+        "best_val": {"select": select, "value": sign * best if best_epoch > 0 else None},
+        "best_val_loss": history[best_epoch - 1]["val/loss"] if best_epoch > 0 else float("inf"),
+        "stopped": stopped,
+        "train_seconds": round(train_seconds, 1),
+        "epoch_seconds": epoch_seconds,
+        "training": {"epochs": epochs, "batch": batch, "lr": lr, "patience": patience, "window": window,
+                     "burn_in": burn_in, "val_fraction": val_fraction, "grad_clip": grad_clip,
+                     "weight_decay": weight_decay, "dropout": dropout, "label_smoothing": label_smoothing,
+                     "obs_noise": obs_noise, "select": select, "min_delta": min_delta, "max_seconds": max_seconds,
+                     "lr_decay": lr_decay, "lr_patience": lr_patience},
         "config": config.to_dict(),
         "checkpoint": str(ckpt),
         "data": {"train": str(data_path), "val": None if val_path is None else str(val_path),
-                 "world": ds.meta.get("world"), "train_episodes": len(train_rows), "val_episodes": len(val_rows)},
+                 "test": None if test_path is None else str(test_path),
+                 "world": ds.meta.get("world"), "train_episodes": len(train_rows), "val_episodes": len(val_rows),
+                 "test_episodes": None if tds is None else len(tds.episodes())},
         "seed": seed,
         "provenance": provenance(),
-    }
+    })
     _atomic_write(out / "metrics.json", lambda f: f.write(json.dumps(result, indent=2).encode()))
-    _plot_confusion(val_metrics, out / "confusion.png", f"GAIN {ds.meta.get('world', '')} validation")
+    plotted, which = (result["test"], "test") if tds is not None else (val_metrics, "validation")
+    _plot_confusion(plotted, out / "confusion.png", f"GAIN {ds.meta.get('world', '')} {which}")
     return result
 
 

@@ -1,0 +1,268 @@
+"""Data-gathering policy mixes: labelled data sets in which every intention occurs.
+
+A clean heuristic rarely waits, yields or turns back, and a noisy one (each action
+random with some probability) turns back often but almost never stands still for
+more than three steps: navigation data from ``noisy:0.3`` is Navigate 60%, Avoid 6%,
+Wait 0%, Replan 34%, against the paper's Table 2 (42 / 28 / 18 / 12).  A *mix* lays
+scripted behaviours over a base policy, robot by robot, each a short episode of its
+own that the world's labelling rules (``iso_mj.intent.rules``, ``iso_mj.intent.dtw``)
+name as one intention:
+
+navigation (``NavigationMix``; rules: Navigate, Avoid, Wait, Replan)
+    wait     stand still (action 0) for ``wait_steps`` steps: Wait from the fourth
+             still step on (the rule's "stationary for more than 3 steps");
+    yield    with another robot in play within ``yield_radius``: step sideways, across
+             the goal direction and away from that robot, for ``yield_steps``: moving
+             off the shortest path beside a robot is Avoid;
+    seek     head for the nearest robot in play until within ``yield_radius``, then
+             yield: the worlds are large (20 m, 4 robots), so encounters, and Avoid,
+             are rare unless robots go and meet;
+    detour   turn back (the move most opposed to the current velocity) or sideways for
+             ``detour_steps``, then resume: both turns are Replan (> 90 degrees within
+             5 steps);
+    go       the base policy's action (Navigate while it heads for the goal).
+
+Each step a robot in ``go`` starts one of the behaviours with the probabilities of the
+mix; a started behaviour runs its drawn number of steps.  The base policy is the
+world's heuristic (``mix``) or a trained checkpoint (``mix:PATH``): then the base
+actions come from the checkpoint on the rollout's observation arrays, and the
+behaviours are computed from the same arrays (own velocity, goal offset, neighbour
+offsets of the observation layout), so a mix over a checkpoint is a batch policy of
+``iso_mj.rollout``.
+
+Randomness: one ``np.random.Generator`` per world and episode, drawn at the episode's
+first step from the first robot's action space (seeded by the rollout layer), so a
+seeded episode is reproducible whatever ran before it.
+
+The probabilities are ours, tuned so that every intention has a share of at least 10%
+(``tools/gain_accuracy.sh`` records the label distribution beside Table 2).
+"""
+
+from __future__ import annotations
+
+import weakref
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from iso_mj.rollout import BatchPolicy
+
+__all__ = ["MIX_WORLDS", "NavigationMix", "NavigationMixParams", "mix_policy"]
+
+# Modes of a robot in a mix (navigation).
+GO, WAIT, YIELD, SEEK, DETOUR = range(5)
+MODE_NAMES = ("go", "wait", "yield", "seek", "detour")
+
+
+def _episode_rng(env) -> np.random.Generator:
+    """A generator for one episode, seeded from the first robot's (seeded) action space."""
+    space = env.action_space(env.possible_agents[0])
+    return np.random.default_rng(int(space.np_random.integers(2**63 - 1)))
+
+
+def _best_move(direction: np.ndarray, moves: np.ndarray) -> np.ndarray:
+    """Index (n,) of the discrete move (rows 1.. of `moves`) best aligned with each direction."""
+    return 1 + np.argmax(direction @ moves[1:].T, axis=1)
+
+
+# --------------------------------------------------------------------------- navigation
+
+
+@dataclass(frozen=True)
+class NavigationMixParams:
+    """Probabilities (per step, for a robot in ``go``) and durations (steps, low..high inclusive)."""
+
+    p_wait: float = 0.05
+    wait_steps: tuple[int, int] = (8, 20)
+    p_yield: float = 0.2
+    """Chance per step of yielding while another robot in play is within yield_radius."""
+    yield_radius: float = 1.9
+    yield_steps: tuple[int, int] = (4, 10)
+    yield_keep: float = 1.2
+    """While yielding, a robot steps round the other one, about this far from it (m)."""
+    p_seek: float = 0.035
+    seek_steps: tuple[int, int] = (10, 40)
+    p_detour: float = 0.07
+    detour_steps: tuple[int, int] = (3, 8)
+    epsilon: float = 0.0
+    """Each action replaced by a uniform one with this probability."""
+
+
+class _NavState:
+    def __init__(self, n: int, rng: np.random.Generator):
+        self.rng = rng
+        self.mode = np.full(n, GO, dtype=np.int64)
+        self.left = np.zeros(n, dtype=np.int64)
+        self.move = np.zeros(n, dtype=np.int64)
+        self.side = np.ones(n)
+
+
+class NavigationMix:
+    """The navigation mix of the module docstring, on plain arrays.
+
+    ``actions(state, base, vel, to_goal, rel, live)``: base (n,) actions of the base
+    policy; vel, to_goal (n, 2); rel (n, n, 2) positions of the others relative to each
+    robot (rel[i, j] = p_j - p_i); live (n,) bool.  Returns (n,) actions.
+    """
+
+    def __init__(self, params: NavigationMixParams = NavigationMixParams()):
+        from iso_mj.envs.navigation import MOVES
+
+        self.params = params
+        self.moves = MOVES
+
+    def new_state(self, n: int, rng: np.random.Generator) -> _NavState:
+        return _NavState(n, rng)
+
+    def actions(self, st: _NavState, base: np.ndarray, vel: np.ndarray, to_goal: np.ndarray,
+                rel: np.ndarray, live: np.ndarray) -> np.ndarray:
+        p, rng, moves = self.params, st.rng, self.moves
+        n = len(base)
+        dist = np.hypot(rel[..., 0], rel[..., 1])
+        others = live[None, :] & ~np.eye(n, dtype=bool)
+        dist = np.where(others, dist, np.inf)
+        nearest = np.argmin(dist, axis=1)
+        near_d = dist[np.arange(n), nearest]
+        near = near_d < p.yield_radius
+        u = rng.random((n, 4))
+        out = base.astype(np.int64).copy()
+
+        def start(i: int, mode: int, span: tuple[int, int]) -> None:
+            st.mode[i], st.left[i] = mode, int(rng.integers(span[0], span[1] + 1))
+
+        for i in np.flatnonzero(live):
+            if st.mode[i] == SEEK and near[i]:
+                st.left[i] = 0  # met someone: yield to it
+            if st.left[i] <= 0:
+                st.mode[i] = GO
+            if st.mode[i] == GO:
+                if near[i] and u[i, 0] < p.p_yield:
+                    start(i, YIELD, p.yield_steps)
+                    st.side[i] = rng.choice([-1.0, 1.0])
+                elif u[i, 1] < p.p_wait:
+                    start(i, WAIT, p.wait_steps)
+                elif u[i, 2] < p.p_seek and np.isfinite(near_d[i]):
+                    start(i, SEEK, p.seek_steps)
+                elif u[i, 3] < p.p_detour:
+                    start(i, DETOUR, p.detour_steps)
+                    speed = np.hypot(*vel[i])
+                    heading = vel[i] / speed if speed > 0.1 else to_goal[i] / max(np.hypot(*to_goal[i]), 1e-9)
+                    if rng.random() < 0.5:
+                        st.move[i] = _best_move(-heading[None], moves)[0]  # back
+                    else:
+                        side = np.array([-heading[1], heading[0]]) * rng.choice([-1.0, 1.0])
+                        st.move[i] = _best_move(side[None], moves)[0]  # sideways
+            mode = st.mode[i]
+            if mode == WAIT:
+                out[i] = 0
+            elif mode == YIELD:
+                # Step round the other robot (its tangent), held at about yield_keep from it.
+                r = rel[i, nearest[i]]
+                d = max(float(np.hypot(*r)), 1e-9)
+                radial = r / d
+                tangent = np.array([-radial[1], radial[0]]) * st.side[i]
+                out[i] = _best_move((tangent + (d - p.yield_keep) * radial)[None], moves)[0]
+            elif mode == DETOUR:
+                out[i] = st.move[i]
+            elif mode == SEEK:
+                out[i] = _best_move(rel[i, nearest[i]][None], moves)[0]
+            if mode != GO:
+                st.left[i] -= 1
+            if p.epsilon and rng.random() < p.epsilon:
+                out[i] = int(rng.integers(len(moves)))
+        return out
+
+
+# --------------------------------------------------------------------------- policies
+
+
+class ScriptedMix:
+    """A mix over a world's heuristic as a scripted policy ``policy(env) -> dict``."""
+
+    def __init__(self, world: str, mix: Any, base: Callable[[Any], dict]):
+        self.world, self.mix, self.base = world, mix, base
+        self._states: "weakref.WeakKeyDictionary[Any, Any]" = weakref.WeakKeyDictionary()
+
+    def __call__(self, env) -> dict:
+        state = self._states.get(env)
+        if state is None or env.step_count == 0:
+            state = self._states[env] = self.mix.new_state(env.n_agents, _episode_rng(env))
+        base = self.base(env)
+        agents, live = env.possible_agents, env.live
+        if self.world == "navigation":
+            b = np.zeros(len(agents), dtype=np.int64)
+            for i, a in enumerate(agents):
+                if a in base:
+                    b[i] = int(base[a])
+            rel = env.positions[None, :, :] - env.positions[:, None, :]
+            act = self.mix.actions(state, b, env.velocities, env.goals - env.positions, rel, live)
+            return {a: int(act[i]) for i, a in enumerate(agents) if live[i]}
+        raise ValueError(f"no mix for world {self.world!r}")
+
+
+class CheckpointMix(BatchPolicy):
+    """A mix over a trained checkpoint, as a batch policy of ``iso_mj.rollout``: the
+    checkpoint acts on the (K, N, d) observations, and the behaviours are computed from
+    the same arrays (navigation: own position, velocity and goal offset, un-scaled with
+    the observation layout). Each new episode of a world draws its generator from one
+    generator seeded with `seed`, in the order the episodes start."""
+
+    def __init__(self, world: str, mix: Any, inner, env, seed: int = 0):
+        from iso_mj.envs.navigation import ObservationLayout
+
+        if world != "navigation":
+            raise ValueError(f"mix over a checkpoint: no observation-level mix for world {world!r} (navigation only)")
+        self.world, self.mix, self.inner = world, mix, inner
+        self.scale = ObservationLayout(env.config).scale
+        self.rng = np.random.default_rng(seed)
+        self.states: list = []
+        self.intent_probs = None
+
+    def start(self, num_worlds: int) -> None:
+        self.inner.start(num_worlds)
+        self.states = [None] * num_worlds
+
+    def reset(self, rows: np.ndarray) -> None:
+        self.inner.reset(rows)
+        for k in np.flatnonzero(rows):
+            self.states[k] = None
+
+    def act(self, obs: np.ndarray, masks: np.ndarray, state: np.ndarray | None = None) -> np.ndarray:
+        if len(self.states) != len(obs):
+            self.start(len(obs))
+        actions = np.asarray(self.inner.act(obs, masks, state)).astype(np.int64).copy()
+        self.intent_probs = getattr(self.inner, "intent_probs", None)
+        scale = self.scale
+        for k in range(len(obs)):
+            n = obs.shape[1]
+            if self.states[k] is None:
+                self.states[k] = self.mix.new_state(n, np.random.default_rng(int(self.rng.integers(2**63 - 1))))
+            o = obs[k].reshape(n, -1)
+            pos, vel, to_goal = o[:, 0:2] / scale[0:2], o[:, 2:4] / scale[2:4], o[:, 4:6] / scale[4:6]
+            rel = pos[None, :, :] - pos[:, None, :]
+            actions[k] = self.mix.actions(self.states[k], actions[k], vel, to_goal, rel, masks[k].astype(bool))
+        return actions
+
+
+MIX_WORLDS = ("navigation",)
+
+
+def mix_policy(env, checkpoint: str | None = None):
+    """The mix of `env`'s world over its heuristic, or (with `checkpoint`, a run
+    checkpoint's path) over that trained policy."""
+    from iso_mj.envs.heuristics import heuristic_for
+
+    world = env.world_name
+    if world not in MIX_WORLDS:
+        raise ValueError(f"no data-gathering mix for world {world!r}; available: {', '.join(MIX_WORLDS)}")
+    mix = {"navigation": NavigationMix}[world]()
+    if checkpoint is None:
+        return ScriptedMix(world, mix, heuristic_for(world))
+    from pathlib import Path
+
+    from iso_mj.experiment.checkpoints import load_policy
+
+    if not Path(checkpoint).is_file():
+        raise ValueError(f"mix:{checkpoint}: no checkpoint file at {checkpoint}")
+    return CheckpointMix(world, mix, load_policy(checkpoint, env), env)
