@@ -14,6 +14,7 @@ percentile, where there are >= 2 seeds).
     .venv/bin/python tools/bench_learning.py --world defense --n 8 --algos mappo --seeds 0
     .venv/bin/python tools/bench_learning.py --aggregate-only                # re-read the runs, redraw
     .venv/bin/python tools/bench_learning.py --cost                          # time per act / update only
+    .venv/bin/python tools/bench_learning.py --world mpe2:simple_spread_v4 --n 3 --algos mappo --seeds 0
 
 Every (learner, seed) runs in its own process (``--jobs`` at a time; 1 by default on a
 shared 2-core machine).  Writes under ``--out`` (results/bench_learning):
@@ -50,7 +51,8 @@ BENCH_LEARNER: dict[str, dict] = {
     "ippo": {},
     "iso_magcg": {},  # the on-policy default: Table 5 nets on MAPPO's PPO (iso_mj/learners/iso_magcg.py)
     # Algorithm 1's replay core: full-size Table 5 nets cost ~110-200 ms per update on the 2-core
-    # machine, so smaller nets at one update of batch 128 per 4 env steps (issue 6's settings).
+    # machine, so smaller nets at one update of batch 128 per 4 env steps (issue 6's settings);
+    # since issue 12 its own defaults bring twin critics, tau 0.05 and critic masking.
     "iso_magcg_replay": {"update_every": 4.0, "learning_starts": 2000, "batch_size": 128, "actor_hidden": [128, 64],
                   "critic_hidden": [128, 64], "gain_hidden": 64, "gain_layers": 1, "entropy_coef": 0.05},
 }
@@ -74,6 +76,10 @@ def versions() -> dict:
             "machine": f"{platform.machine()}, {os.cpu_count()} cpus"}
 
 
+def f2(x) -> str:
+    return "n/a" if x is None else f"{x:.2f}"
+
+
 def parse_sets(pairs: list[str]) -> tuple[dict, dict]:
     learner, env = {}, {}
     for pair in pairs:
@@ -89,6 +95,18 @@ def settings(args) -> dict:
            "eval_episodes": args.eval_episodes}
     learners = {a: {**BENCH_LEARNER.get(a, {}), **over_l} for a in args.algos}
     return {"world": args.world, "n_agents": args.n, "env": env_cfg, "run": run, "learners": learners}
+
+
+def world_env(args, st: dict):
+    """An iso-mj world by name, or a PettingZoo ParallelEnv of mpe2 as ``mpe2:<name>`` (N = --n)."""
+    if args.world.startswith("mpe2:"):
+        import importlib
+
+        module = importlib.import_module(f"mpe2.{args.world.split(':', 1)[1]}")
+        return module.parallel_env(N=args.n, **st["env"])
+    from iso_mj.envs import make_env
+
+    return make_env(args.world, n_agents=args.n, **st["env"])
 
 
 # ---------------------------------------------------------------------------
@@ -115,13 +133,13 @@ def run_one(args, algo: str, seed: int, folder: Path) -> None:
         def on_eval(self, r: dict) -> None:
             recent = [e[2] for e in self.episodes[-args.window:] if e[2] is not None]
             train_tsr = float(np.mean(recent)) if recent else float("nan")
-            print(f"  [{algo} seed {seed}] step {r['env_steps']:>7} ep {r['episodes']:>5} eval tsr {r['tsr']:.2f} "
+            print(f"  [{algo} seed {seed}] step {r['env_steps']:>7} ep {r['episodes']:>5} eval tsr {f2(r['tsr'])} "
                   f"acr {r['acr']:8.1f} | train tsr {train_tsr:.2f} | ent {r.get('actor/entropy', float('nan')):.3f} "
                   f"ev {r.get('critic/explained_variance', float('nan')):.2f} ({time.time() - self.t0:5.0f} s)",
                   flush=True)
 
     def factory(i: int):
-        return make_env(args.world, n_agents=args.n, **st["env"])
+        return world_env(args, st)
 
     rec = Recorder()
     t0 = time.time()
@@ -150,7 +168,7 @@ def cost(args) -> dict:
     for algo in args.algos:
         B = args.num_envs
         steps = 3 * B * st["learners"][algo].get("rollout_length", 256) if algo in ("mappo", "ippo") else 4000
-        runner = Runner(lambda i: make_env(args.world, n_agents=args.n, **st["env"]), algo,
+        runner = Runner(lambda i: world_env(args, st), algo,
                         {**st["run"], "steps": steps, "eval_every": 10 * steps, "eval_episodes": 1},
                         st["learners"][algo])
         learner = runner.learner
@@ -231,7 +249,7 @@ def read_run(folder: Path, window: int) -> dict | None:
     hit_sampled = next((e["env_steps"] for e in evals if (e.get("tsr_sampled") or 0) >= THRESHOLD), None)
     hit_train = next((e["env_steps"] for e, t in zip(evals, train_curve) if (t or 0) >= THRESHOLD), None)
     return {
-        "final_tsr": summary["tsr"], "final_acr": summary["acr"], "best_tsr": max((e["tsr"] or 0) for e in evals),
+        "final_tsr": summary["tsr"], "final_acr": summary["acr"], "best_tsr": max((e["tsr"] or 0) for e in evals) if summary["tsr"] is not None else None,
         "final_tsr_sampled": summary.get("tsr_sampled"), "final_acr_sampled": summary.get("acr_sampled"),
         "final_train_tsr": train_curve[-1] if train_curve else None,
         "steps_to_threshold": hit, "steps_to_threshold_sampled": hit_sampled, "steps_to_threshold_train": hit_train,
@@ -245,7 +263,7 @@ def read_run(folder: Path, window: int) -> dict | None:
 
 
 def aggregate(runs: dict[int, dict], steps: int) -> dict:
-    finals = [r["final_tsr"] for r in runs.values()]
+    finals = [r["final_tsr"] for r in runs.values() if r["final_tsr"] is not None]
     hits = [r["steps_to_threshold"] for r in runs.values()]
     hits_s = [r["steps_to_threshold_sampled"] for r in runs.values()]
     sampled = [r["final_tsr_sampled"] for r in runs.values() if r["final_tsr_sampled"] is not None]
@@ -258,7 +276,7 @@ def aggregate(runs: dict[int, dict], steps: int) -> dict:
         "final_tsr_sampled_ci95": interval(sampled),
         "steps_to_threshold_sampled_mean": float(np.mean(hits_s)) if all(h is not None for h in hits_s) else None,
         "steps_to_threshold_sampled_ci95": interval(hits_s) if all(h is not None for h in hits_s) else None,
-        "final_tsr_mean": float(np.mean(finals)), "final_tsr_ci95": interval(finals),
+        "final_tsr_mean": float(np.mean(finals)) if finals else None, "final_tsr_ci95": interval(finals),
         "final_train_tsr_mean": float(np.mean([r["final_train_tsr"] or 0 for r in runs.values()])),
         "final_acr_mean": float(np.mean([r["final_acr"] for r in runs.values()])),
         "final_acr_ci95": interval([r["final_acr"] for r in runs.values()]),
@@ -283,7 +301,7 @@ def plot(path: Path, title: str, results: dict, random: dict | None) -> None:
         for i, (seed, r) in enumerate(sorted(runs.items())):
             xs = [c["env_steps"] for c in r["curve"]]
             kw = dict(color=colors.get(algo), alpha=0.8, lw=1.2, label=algo if i == 0 else None)
-            axes[0].plot(xs, [c["tsr"] for c in r["curve"]], **kw)
+            axes[0].plot(xs, [np.nan if c["tsr"] is None else c["tsr"] for c in r["curve"]], **kw)
             axes[1].plot(xs, [np.nan if c.get("tsr_sampled") is None else c["tsr_sampled"] for c in r["curve"]], **kw)
             axes[2].plot(xs, [np.nan if c["train_tsr"] is None else c["train_tsr"] for c in r["curve"]], **kw)
             axes[3].plot(xs, [c["acr"] for c in r["curve"]], **kw)
@@ -323,7 +341,7 @@ def main() -> int:
     ap.add_argument("--cost", action="store_true", help="only time act / observe / update (no training)")
     ap.add_argument("--child", help=argparse.SUPPRESS)  # "algo:seed": run one, in this process
     args = ap.parse_args()
-    base = Path(args.out) / f"{args.world}_n{args.n}"
+    base = Path(args.out) / f"{args.world.replace(':', '_')}_n{args.n}"
 
     if args.child:
         algo, seed = args.child.split(":")
@@ -343,7 +361,7 @@ def main() -> int:
         from iso_mj.envs import make_env
         from iso_mj.experiment.runner import train
 
-        rnd = train(lambda i: make_env(args.world, n_agents=args.n, **st["env"]), "random",
+        rnd = train(lambda i: world_env(args, st), "random",
                     {**st["run"], "steps": 1, "eval_every": 1, "seed": 0}, out=base / "random", force=True)
         print(f"random policy: TSR {rnd['tsr']}, ACR {rnd['acr']:.1f} on {args.eval_episodes} episodes")
         jobs = [(a, s) for a in args.algos for s in args.seeds]
@@ -372,16 +390,16 @@ def main() -> int:
         for seed, r in sorted(runs.items()):
             hit = r["steps_to_threshold"]
             hs = r["steps_to_threshold_sampled"]
-            print(f"{algo:>9} {seed:>4} {r['final_tsr']:8.2f} {r['best_tsr']:5.2f} {r['final_tsr_sampled'] or float('nan'):7.2f} "
+            print(f"{algo:>9} {seed:>4} {f2(r['final_tsr']):>8} {f2(r['best_tsr']):>5} {f2(r['final_tsr_sampled']):>7} "
                   f"{r['final_train_tsr'] or float('nan'):9.2f} {r['final_acr']:8.1f} {hit if hit is not None else 'never':>8} "
                   f"{hs if hs is not None else 'never':>8} {r['env_steps_per_s']:8.0f} {r['wall_s'] or float('nan'):7.0f}")
         a = agg[algo]
-        print(f"{algo:>9}  all: final TSR {a['final_tsr_mean']:.2f} {a['final_tsr_ci95']}; steps to {THRESHOLD}: "
+        print(f"{algo:>9}  all: final TSR {f2(a['final_tsr_mean'])} {a['final_tsr_ci95']}; final ACR {a['final_acr_mean']:.1f} {a['final_acr_ci95']}; steps to {THRESHOLD}: "
               f"{a['steps_to_threshold_mean']} {a['steps_to_threshold_ci95']}; passed {len(a['passed'])}/{len(runs)} greedy, "
               f"{len(a['passed_sampled'])}/{len(runs)} sampled (final sampled TSR {a['final_tsr_sampled_mean']} "
               f"{a['final_tsr_sampled_ci95']})")
 
-    if "ippo" in results:  # R_indep for CE: the mean IPPO evaluation result over seeds
+    if "ippo" in results and not args.world.startswith("mpe2:"):  # R_indep for CE: the mean IPPO evaluation result over seeds
         path = Path(args.independent_root) / "independent" / f"{args.world}_n{args.n}.json"
         path.parent.mkdir(parents=True, exist_ok=True)
         a = agg["ippo"]
