@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import operator
+
 import numpy as np
 import pytest
 
@@ -146,11 +148,28 @@ def test_max_episode_steps_cuts_and_truncates():
 
 
 def test_a_failing_world_in_a_worker_is_a_clear_error():
-    def bad(env):
-        raise ZeroDivisionError("boom in the policy")
+    def tagged(i):
+        env = nav(i)
+        env.tag = i
+        return env
 
-    with pytest.raises(RolloutError, match="boom in the policy"):
-        run_episodes(nav, bad, 2, 0, num_envs=2, threads=2)
+    def bad_in(worlds):
+        def policy(env):
+            if env.tag in worlds:
+                raise ZeroDivisionError(f"boom in world {env.tag}")
+            return random_policy(env)
+        return policy
+
+    # world 1 lives in the worker process: its error comes back with the worker's traceback
+    with pytest.raises(RolloutError, match="boom in world 1"):
+        run_episodes(tagged, bad_in({1}), 2, 0, num_envs=2, threads=2)
+    # world 0 is stepped here: its error is raised as it is, and the worker's pipe stays usable
+    rollout = Rollout(tagged, num_envs=2, threads=2, env_policy=bad_in({0}), seeder=lambda k: (0, k))
+    rollout.start()
+    with pytest.raises(ZeroDivisionError, match="boom in world 0"):
+        rollout.step()
+    assert rollout.call(operator.attrgetter("tag")) == [0, 1]
+    rollout.close()
 
 
 def test_bad_action_shape_is_an_error():

@@ -17,9 +17,10 @@ rest (observations, rewards, contacts, labels, packing) is Python under the GIL.
 thread pool over 8 worlds was *slower* than one thread (0.38x at n = 4, 0.54x at n = 20:
 the two threads hand the GIL back and forth at every mj_step), while one worker process
 per core, each owning K/T worlds and answering over a pipe, ran at 0.9-2x depending on
-the load of the shared machine.  So ``threads = T > 1`` means T worker processes (forked;
-each builds its own worlds from the factory); T = 1 steps the worlds in this process,
-which is the only mode where a subscriber may read the env objects themselves (replays).
+the load of the shared machine.  So ``threads = T > 1`` means T processes: this one steps
+the first K/T worlds while T - 1 forked workers (each building its own worlds from the
+factory) step the rest; T = 1 steps every world in this process, the only mode where a
+subscriber may read the env objects themselves (replays).
 The thread pool is kept as ``backend="threads"`` so that tools/bench_train.py can measure
 the choice again.
 """

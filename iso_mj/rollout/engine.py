@@ -8,9 +8,10 @@
                                                            # reset from `rollout.seeder`
     rollout.close()
 
-Worlds are split into T contiguous chunks.  T = 1 steps them in this process; T > 1 runs
-one worker process per chunk (see the package docstring for why processes, not threads),
-each owning its worlds and answering over a pipe with the chunk's packed arrays.
+Worlds are split into T contiguous chunks.  T = 1 steps them in this process; T > 1 steps
+chunk 0 in this process and each other chunk in a worker process of its own (see the
+package docstring for why processes, not threads), which owns its worlds and answers over
+a pipe with the chunk's packed arrays; this process steps its chunk while they step theirs.
 """
 
 from __future__ import annotations
@@ -170,7 +171,7 @@ def _worker(conn, factory: EnvFactory, indices: list[int], layout: Layout, max_l
             if cmd == "step":
                 out = chunk.step(*payload)
             elif cmd == "reset":
-                out = chunk.reset(payload)
+                out = chunk.reset(*payload)
             elif cmd == "call":  # run a function on every env of the chunk (tests, inspection)
                 out = [payload(slot.env) for slot in chunk.slots]
             else:
@@ -288,17 +289,24 @@ class Rollout:
         self._chunks: list[_Chunk] = []
         self._pool = None
         if backend == "processes":
+            # T - 1 worker processes own chunks 1 .. T-1; this process steps chunk 0 meanwhile,
+            # so that T processes share T cores (the main one does not sit idle in recv)
             ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
             self._remotes = [_Remote(ctx, factory, list(range(first_index + a, first_index + b)), layout,
-                                     max_episode_steps, env_policy, keep_infos) for a, b in self.bounds]
+                                     max_episode_steps, env_policy, keep_infos) for a, b in self.bounds[1:]]
+            a, b = self.bounds[0]
+            local = [probe if (i == 0 and probe is not None) else factory(first_index + i) for i in range(a, b)]
+            self._chunks = [_Chunk(local, layout, max_episode_steps, env_policy, keep_infos)]
             for r in self._remotes:
                 r.recv()
+            self._parts = [self._chunks[0], *self._remotes]
             self.envs = None
         else:
             if envs is None:
                 envs = [probe if (i == 0 and probe is not None) else factory(first_index + i) for i in range(num_envs)]
             self.envs = envs
             self._chunks = [_Chunk(envs[a:b], layout, max_episode_steps, env_policy, keep_infos) for a, b in self.bounds]
+            self._parts = list(self._chunks)
             if backend == "threads":
                 self._pool = ThreadPoolExecutor(max_workers=threads)
         N, d, S = layout.n, layout.obs_dim, layout.state_dim
@@ -318,22 +326,39 @@ class Rollout:
     def _split(self, x: np.ndarray) -> list[np.ndarray]:
         return [x[a:b] for a, b in self.bounds]
 
-    def _map(self, method: str, args_per_chunk: list[tuple]) -> list:
-        if self._remotes:
-            for r, args in zip(self._remotes, args_per_chunk):
-                r.send(method, args)
-            return [r.recv() for r in self._remotes]
+    def _map(self, method: str, calls: list[tuple[int, tuple]]) -> list:
+        """`method(*args)` on the parts named in `calls` [(part, args)]: remote ones first (they
+        work while this process does its own part), then this process's, then the answers."""
         if self._pool is not None:
-            return list(self._pool.map(lambda ca: getattr(ca[0], method)(*ca[1]), zip(self._chunks, args_per_chunk)))
-        return [getattr(c, method)(*a) for c, a in zip(self._chunks, args_per_chunk)]
+            return list(self._pool.map(lambda ia: getattr(self._parts[ia[0]], method)(*ia[1]), calls))
+        out: dict[int, Any] = {}
+        for i, args in calls:
+            if isinstance(self._parts[i], _Remote):
+                self._parts[i].send(method, args)
+        try:
+            for i, args in calls:
+                if not isinstance(self._parts[i], _Remote):
+                    out[i] = getattr(self._parts[i], method)(*args)
+        except BaseException:
+            for i, _ in calls:  # take the workers' answers, so that the pipes stay in step
+                if isinstance(self._parts[i], _Remote):
+                    try:
+                        self._parts[i].recv()
+                    except RolloutError:
+                        pass
+            raise
+        for i, _ in calls:
+            if i not in out:
+                out[i] = self._parts[i].recv()
+        return [out[i] for i, _ in calls]
 
     def call(self, fn: Callable[[Any], Any]) -> list:
         """`fn(env)` for every world, wherever it lives (fn must be picklable for workers)."""
-        if self._remotes:
-            for r in self._remotes:
-                r.send("call", fn)
-            return [x for r in self._remotes for x in r.recv()]
-        return [fn(e) for e in self.envs]
+        if self.envs is not None:
+            return [fn(e) for e in self.envs]
+        for r in self._remotes:
+            r.send("call", fn)
+        return [fn(slot.env) for slot in self._chunks[0].slots] + [x for r in self._remotes for x in r.recv()]
 
     # ------------------------------------------------------------------ episodes
 
@@ -361,12 +386,7 @@ class Rollout:
         calls = [(i, jobs_c) for i, jobs_c in enumerate(per_chunk) if jobs_c]
         if not calls:
             return
-        if self._remotes:
-            for i, jobs_c in calls:
-                self._remotes[i].send("reset", jobs_c)
-            results = [(i, self._remotes[i].recv()) for i, _ in calls]
-        else:
-            results = [(i, self._chunks[i].reset(jobs_c)) for i, jobs_c in calls]
+        results = list(zip([i for i, _ in calls], self._map("reset", [(i, (jobs_c,)) for i, jobs_c in calls])))
         infos_all = {}
         for i, (obs, masks, labels, state, infos) in results:
             a = self.bounds[i][0]
@@ -395,7 +415,7 @@ class Rollout:
             if actions.shape[:2] != masks.shape:
                 raise ValueError(f"actions must be (K, N, ...) = {masks.shape + self.layout.action_shape}, got {actions.shape}")
         acts = [None] * len(self.bounds) if actions is None else self._split(actions)
-        outs = self._map("step", [(a, active[lo:hi]) for a, (lo, hi) in zip(acts, self.bounds)])
+        outs = self._map("step", [(i, (a, active[lo:hi])) for i, (a, (lo, hi)) in enumerate(zip(acts, self.bounds))])
         if len(outs) == 1:
             (out_actions, rewards, terminated, truncated, done, next_obs, next_state, obs_n, masks_n, labels_n,
              failed, records, raw, env_s) = outs[0]
@@ -413,7 +433,7 @@ class Rollout:
         # copies where a reset would otherwise write into this batch's arrays (next_state) or
         # where a chunk in this process overwrites in place (masks, labels); obs_n is new
         self.obs, self.state = obs_n, next_state.copy()
-        if self._chunks:
+        if len(outs) == 1 and not self._remotes:
             masks_n, labels_n = masks_n.copy(), labels_n.copy()
         self.masks, self.labels = masks_n, labels_n
         self.stats.steps += int(active.sum())
