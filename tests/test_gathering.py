@@ -123,3 +123,38 @@ def test_mix_over_a_batch_policy_runs_in_the_rollout():
     ds = collect_dataset(env, pol, 1, 3, "mix:stub")
     assert (ds.actions == 0).any() and (ds.actions == 1).any()  # waits laid over the checkpoint's moves
     assert (ds.labels == NAVIGATION_INTENTS.index("Wait")).any()
+
+
+def test_defense_mix_brings_hold_and_support_up_from_the_heuristic():
+    from iso_mj.intent.dtw import DEFENSE_INTENTS
+
+    def shares(policy):
+        env = make_env("defense", n_agents=8, seed=0)
+        ds = collect_dataset(env, resolve_policy(policy, env), 4, 100, policy)
+        labels = ds.labels[ds.labels >= 0]
+        return np.bincount(labels, minlength=len(DEFENSE_INTENTS)) / len(labels)
+
+    mix, plain = shares("mix"), shares("heuristic")
+    hold, support = DEFENSE_INTENTS.index("Hold"), DEFENSE_INTENTS.index("Support")
+    assert mix[hold] > plain[hold] + 0.03 and mix[hold] >= 0.05, (mix, plain)
+    assert mix[support] > plain[support], (mix, plain)
+    assert (mix > 0).all()
+
+
+def test_defense_hold_comes_to_rest_at_its_post():
+    from iso_mj.intent.gathering import HOLD, DefenseMix, DefenseMixParams, ScriptedMix
+    from iso_mj.envs.heuristics import heuristic_for
+
+    env = make_env("defense", n_agents=2, seed=0)
+    env.reset(seed=1)
+    mix = DefenseMix(DefenseMixParams(p_hold=1.0, hold_steps=(200, 200), p_support=0.0))
+    pol = ScriptedMix("defense", mix, heuristic_for("defense"))
+    for _ in range(60):
+        if not env.agents:
+            break
+        env.step(pol(env))
+    state = pol._states[env]
+    assert (state.mode == HOLD).all()
+    r = np.hypot(*env.positions.T)
+    np.testing.assert_allclose(r, 2.5, atol=0.3)
+    assert np.hypot(*env.velocities.T).max() < 0.2

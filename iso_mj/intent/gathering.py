@@ -22,6 +22,17 @@ navigation (``NavigationMix``; rules: Navigate, Avoid, Wait, Replan)
              5 steps);
     go       the base policy's action (Navigate while it heads for the goal).
 
+defense (``DefenseMix``; DTW nearest-centroid labels: Intercept, Patrol, Support, Retreat, Hold)
+    hold     go to a post ``hold_radius`` from the base and stay there at rest (Hold);
+    support  trail ``support_gap`` behind the team-mate that is nearer to this defender's
+             nearest intruder and chases it (the labeller's support flag: Support);
+    retreat  full force away from the nearest intruder (Retreat; off by default: the
+             heuristic's chases already give Retreat windows at about 20%);
+    go       the heuristic's force command (Intercept, Patrol).
+    The labels come from the fitted centroids (``assets/labellers/defense_v0.npz``), of
+    which two are Support: a window with the support flag set but other distances than
+    theirs is named otherwise, which is why Support stays below 10% (about 6%).
+
 Each step a robot in ``go`` starts one of the behaviours with the probabilities of the
 mix; a started behaviour runs its drawn number of steps.  The base policy is the
 world's heuristic (``mix``) or a trained checkpoint (``mix:PATH``): then the base
@@ -48,7 +59,7 @@ import numpy as np
 
 from iso_mj.rollout import BatchPolicy
 
-__all__ = ["MIX_WORLDS", "NavigationMix", "NavigationMixParams", "mix_policy"]
+__all__ = ["MIX_WORLDS", "CheckpointMix", "DefenseMix", "DefenseMixParams", "NavigationMix", "NavigationMixParams", "ScriptedMix", "mix_policy"]
 
 # Modes of a robot in a mix (navigation).
 GO, WAIT, YIELD, SEEK, DETOUR = range(5)
@@ -174,6 +185,108 @@ class NavigationMix:
         return out
 
 
+# --------------------------------------------------------------------------- defense
+
+HOLD, SUPPORT, RETREAT = 5, 6, 7
+
+
+@dataclass(frozen=True)
+class DefenseMixParams:
+    """Per-step chances (for a defender in ``go``) and durations of the defense behaviours.
+
+    Durations are at least the labeller's 20-step window, so that a window sees one
+    behaviour: hold (a post ``hold_radius`` from the base, at rest: Hold), support (trail
+    ``support_gap`` behind the team-mate nearest to this defender's nearest intruder, on
+    the line from the intruder: the Support flag), retreat (full force away from the
+    nearest intruder: Retreat)."""
+
+    p_hold: float = 0.06
+    hold_steps: tuple[int, int] = (30, 80)
+    hold_radius: float = 2.5
+    p_support: float = 0.3
+    support_steps: tuple[int, int] = (30, 70)
+    support_gap: float = 1.0
+    support_reach: float = 6.0
+    """Support starts only with such a team-mate within this distance (m)."""
+    p_retreat: float = 0.0
+    retreat_steps: tuple[int, int] = (15, 30)
+    gain: float = 2.0
+    """Velocity tracking gain of the commands (as the heuristic's)."""
+
+
+class DefenseMix:
+    """The defense mix on the env's arrays: ``actions(state, base, env)`` with base (n, 2)."""
+
+    def __init__(self, params: DefenseMixParams = DefenseMixParams()):
+        self.params = params
+
+    def new_state(self, n: int, rng: np.random.Generator) -> _NavState:
+        return _NavState(n, rng)
+
+    def _lead(self, i: int, pos: np.ndarray, q: np.ndarray, reach: float | None = None) -> int:
+        """The team-mate nearest to defender i's nearest intruder, if it is nearer to it
+        than i and within `reach` (default support_reach) of i; else -1."""
+        reach = self.params.support_reach if reach is None else reach
+        k = np.argmin(np.hypot(*(q - pos[i]).T))
+        d_to_q = np.hypot(*(q[k] - pos).T)
+        mine = d_to_q[i]
+        d_to_q[i] = np.inf
+        j = int(np.argmin(d_to_q))
+        if not np.isfinite(d_to_q[j]) or (reach is not np.inf and (d_to_q[j] >= mine or np.hypot(*(pos[j] - pos[i])) > reach)):
+            return -1
+        return j
+
+    def actions(self, st: _NavState, base: np.ndarray, env) -> np.ndarray:
+        p, rng = self.params, st.rng
+        pos, vel, vmax = env.positions, env.velocities, env.config.max_speed
+        n = len(pos)
+        out = base.astype(np.float64).copy()
+        active = np.flatnonzero(env.active)
+        q = env.intruder_positions[active] if len(active) else np.zeros((0, 2))
+        u = rng.random((n, 3))
+
+        def start(i: int, mode: int, span: tuple[int, int]) -> None:
+            st.mode[i], st.left[i] = mode, int(rng.integers(span[0], span[1] + 1))
+            angle = np.arctan2(pos[i, 1], pos[i, 0]) + rng.normal(0, 0.5)
+            st.side[i] = angle  # hold: the post's angle
+
+        def track(i: int, desired: np.ndarray) -> np.ndarray:
+            c = (desired + p.gain * (desired - vel[i])) / vmax
+            return c / max(np.hypot(*c), 1.0)
+
+        for i in np.flatnonzero(env.live):
+            if st.left[i] <= 0:
+                st.mode[i] = GO
+            if st.mode[i] == GO:
+                if u[i, 0] < p.p_hold:
+                    start(i, HOLD, p.hold_steps)
+                elif u[i, 1] < p.p_support and len(q) and self._lead(i, pos, q) >= 0:
+                    start(i, SUPPORT, p.support_steps)
+                elif u[i, 2] < p.p_retreat and len(q):
+                    start(i, RETREAT, p.retreat_steps)
+            mode = st.mode[i]
+            if mode != GO and mode != HOLD and not len(q):
+                mode = st.mode[i] = GO  # nobody left to support against or flee from
+            if mode == HOLD:
+                post = p.hold_radius * np.array([np.cos(st.side[i]), np.sin(st.side[i])])
+                to = post - pos[i]
+                out[i] = track(i, to / max(np.hypot(*to), 1e-9) * vmax * min(np.hypot(*to), 1.0))
+            elif mode == SUPPORT:
+                j = self._lead(i, pos, q, reach=np.inf)
+                k = np.argmin(np.hypot(*(q - pos[i]).T))
+                away = pos[j] - q[k]
+                spot = pos[j] + away / max(np.hypot(*away), 1e-9) * p.support_gap
+                to = spot - pos[i]
+                out[i] = track(i, vel[j] + to * 2.0)
+            elif mode == RETREAT:
+                k = np.argmin(np.hypot(*(q - pos[i]).T))
+                away = pos[i] - q[k]
+                out[i] = away / max(np.hypot(*away), 1e-9)
+            if mode != GO:
+                st.left[i] -= 1
+        return out.astype(np.float32)
+
+
 # --------------------------------------------------------------------------- policies
 
 
@@ -198,6 +311,13 @@ class ScriptedMix:
             rel = env.positions[None, :, :] - env.positions[:, None, :]
             act = self.mix.actions(state, b, env.velocities, env.goals - env.positions, rel, live)
             return {a: int(act[i]) for i, a in enumerate(agents) if live[i]}
+        if self.world == "defense":
+            b = np.zeros((len(agents), 2))
+            for i, a in enumerate(agents):
+                if a in base:
+                    b[i] = base[a]
+            act = self.mix.actions(state, b, env)
+            return {a: act[i] for i, a in enumerate(agents) if live[i]}
         raise ValueError(f"no mix for world {self.world!r}")
 
 
@@ -245,7 +365,7 @@ class CheckpointMix(BatchPolicy):
         return actions
 
 
-MIX_WORLDS = ("navigation",)
+MIX_WORLDS = ("navigation", "defense")
 
 
 def mix_policy(env, checkpoint: str | None = None):
@@ -256,7 +376,7 @@ def mix_policy(env, checkpoint: str | None = None):
     world = env.world_name
     if world not in MIX_WORLDS:
         raise ValueError(f"no data-gathering mix for world {world!r}; available: {', '.join(MIX_WORLDS)}")
-    mix = {"navigation": NavigationMix}[world]()
+    mix = {"navigation": NavigationMix, "defense": DefenseMix}[world]()
     if checkpoint is None:
         return ScriptedMix(world, mix, heuristic_for(world))
     from pathlib import Path
