@@ -284,7 +284,7 @@ def test_train_record_every_writes_readable_eval_replays(tmp_path):
     from iso_mj.cli import app
 
     tiny = dict(actor_hidden=[16], critic_hidden=[16], gain_hidden=8, gain_heads=2, gain_layers=1,
-                batch_size=16, learning_starts=32, buffer_size=2000, update_every=2)
+                rollout_length=16, gain_batch=8)
     args = ["train", "--scenario", "navigation", "--agents", "3", "--steps", "60", "--eval-every", "30",
             "--num-envs", "1", "--record-every", "2", "--out", str(tmp_path / "run"), "--no-progress",
             "--set", "env.max_steps=15", "--set", "run.eval_episodes=1"]

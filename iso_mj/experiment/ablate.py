@@ -66,9 +66,10 @@ def _train_one(job: dict) -> dict:
         if done.get("env_steps", 0) >= job["run"]["steps"]:
             return done
     world, n, env_over = job["world"], job["n_agents"], job["env"]
+    has_checkpoint = (folder / "checkpoint.pt").is_file()
     return train(lambda i: make_env(world, n_agents=n, **env_over), job["learner"], job["run"],
                  job["learner_config"], out=folder, meta={"world": world, "n_agents": n},
-                 resume=(folder / "checkpoint.pt").is_file())
+                 resume=has_checkpoint, force=not has_checkpoint)  # killed before its first checkpoint: start over
 
 
 def run_ablation(

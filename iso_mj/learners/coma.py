@@ -250,7 +250,8 @@ class COMA(Learner):
             m.load_state_dict(state["modules"][k])
         self.actor_opt.load_state_dict(state["actor_opt"])
         self.critic_opt.load_state_dict(state["critic_opt"])
-        self.buffer.load_state_dict(state["buffer"])
+        if state.get("buffer") is not None:  # None: a policy loaded for acting, without its rollout
+            self.buffer.load_state_dict(state["buffer"])
         self.tracker.load_state_dict(state["tracker"])
         self.np_rng.bit_generator.state = state["np_rng"]
         self.torch_gen.set_state(state["torch_gen"])

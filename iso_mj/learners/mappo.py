@@ -482,7 +482,8 @@ class MAPPO(Learner):
                 self.log_std.copy_(state["log_std"])
         self.actor_opt.load_state_dict(state["optimizers"]["actor"])
         self.critic_opt.load_state_dict(state["optimizers"]["critic"])
-        self.buffer.load_state_dict(state["buffer"])
+        if state.get("buffer") is not None:  # None: a policy loaded for acting, without its rollout
+            self.buffer.load_state_dict(state["buffer"])
         self.gen.set_state(state["gen"])
         self.n_updates = int(state["n_updates"])
         self._last = None

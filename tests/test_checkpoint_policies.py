@@ -1,0 +1,25 @@
+"""Every registered learner's checkpoint plays as a policy (`iso-mj env --policy CHECKPOINT`)."""
+
+import pytest
+from typer.testing import CliRunner
+
+from iso_mj.cli import app
+from iso_mj.envs import make_env
+from iso_mj.experiment.runner import train
+from iso_mj.learners.base import _MODULES
+
+TINY = {"iso_magcg": dict(gain_hidden=8, gain_heads=2, gain_layers=1, rollout_length=8, gain_batch=8,
+                          actor_hidden=[8], critic_hidden=[8]),
+        "iso_magcg_replay": dict(gain_hidden=8, gain_heads=2, gain_layers=1, actor_hidden=[8], critic_hidden=[8],
+                                 batch_size=8, learning_starts=8)}
+
+
+@pytest.mark.parametrize("learner", sorted({*_MODULES, "random"}))
+def test_a_trained_checkpoint_plays_through_iso_mj_env(learner, tmp_path):
+    train(lambda i: make_env("navigation", n_agents=2, max_steps=10), learner,
+          {"steps": 16, "seed": 0, "num_envs": 1, "eval_every": 16, "eval_episodes": 1},
+          TINY.get(learner, {}), out=tmp_path)
+    result = CliRunner().invoke(app, ["env", "navigation", "--agents", "2", "--episodes", "1",
+                                      "--policy", str(tmp_path / "checkpoint.pt"), "--set", "max_steps=10"])
+    assert result.exit_code == 0, result.output
+    assert "TSR" in result.output
