@@ -292,6 +292,7 @@ def plot(path: Path, title: str, results: dict, random: dict | None) -> None:
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
+        import matplotlib.ticker
     except ImportError:
         print("matplotlib missing: no curves.png")
         return
@@ -314,6 +315,7 @@ def plot(path: Path, title: str, results: dict, random: dict | None) -> None:
                             "training TSR (sampled, recent episodes)", "evaluation return (ACR, greedy)")):
         ax.set_title(t)
         ax.set_xlabel("env steps")
+        ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda x, _: f"{x / 1000:.0f}k"))
         ax.legend(fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
@@ -361,8 +363,12 @@ def main() -> int:
         from iso_mj.envs import make_env
         from iso_mj.experiment.runner import train
 
-        rnd = train(lambda i: world_env(args, st), "random",
-                    {**st["run"], "steps": 1, "eval_every": 1, "seed": 0}, out=base / "random", force=True)
+        rnd_path = base / "random" / "summary.json"
+        if rnd_path.is_file():  # the random policy's evaluation does not change between invocations
+            rnd = json.loads(rnd_path.read_text())
+        else:
+            rnd = train(lambda i: world_env(args, st), "random",
+                        {**st["run"], "steps": 1, "eval_every": 1, "seed": 0}, out=base / "random", force=True)
         print(f"random policy: TSR {rnd['tsr']}, ACR {rnd['acr']:.1f} on {args.eval_episodes} episodes")
         jobs = [(a, s) for a in args.algos for s in args.seeds]
         passthrough = [x for x in sys.argv[1:]]
@@ -412,6 +418,13 @@ def main() -> int:
             "note": "R_indep of the CE metric: greedy evaluation ACR of IPPO (decentralised values), mean over seeds",
         }, indent=2) + "\n")
         print(f"R_indep (IPPO ACR {a['final_acr_mean']:.1f}) -> {path}")
+    if not args.world.startswith("mpe2:"):  # CE of every learner's mean ACR against the stored R_indep
+        from iso_mj.experiment.metrics import cooperation_efficiency, load_independent_return
+
+        r_indep = load_independent_return(args.world, args.n, args.independent_root)
+        for algo, a in agg.items():
+            a["r_indep"], a["ce"] = r_indep, cooperation_efficiency(a["final_acr_mean"], r_indep)
+            print(f"{algo:>9}  CE against R_indep {r_indep}: {a['ce']}")
 
     title = f"{args.world} n={args.n}, {args.steps:,} env steps, env {st['env']}"
     plot(base / "curves.png", title, results, random)
