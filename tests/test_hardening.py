@@ -241,9 +241,20 @@ def test_the_runner_ends_a_diverged_episode_counts_it_and_carries_on(tmp_path):
         env.world.step = poisoned
         return env
 
-    summary = train(diverging, "random", {"steps": 30, "num_envs": 1, "eval_every": 30, "eval_episodes": 1},
-                    out=tmp_path)
+    from iso_mj.learners.base import RandomLearner
+
+    seen = []
+    original = RandomLearner.observe
+    RandomLearner.observe = lambda self, batch: seen.append(batch)  # what the learner is given
+    try:
+        summary = train(diverging, "random", {"steps": 30, "num_envs": 1, "eval_every": 30, "eval_episodes": 1},
+                        out=tmp_path)
+    finally:
+        RandomLearner.observe = original
     assert summary["env_steps"] == 30 and summary["physics_errors"] >= 3
+    # the failed steps reach the learner with every robot masked out: nothing to learn from
+    blank = [b for b in seen if not b.masks.any()]
+    assert len(blank) == summary["physics_errors"] and all(not b.rewards.any() for b in blank)
 
 
 # --------------------------------------------------------------------------- config sanity

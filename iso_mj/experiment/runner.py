@@ -21,9 +21,9 @@ bootstrap either way).  The uninterrupted run does the same, so ``--resume`` fro
 last checkpoint reproduces the uninterrupted curve.  The sampled evaluation draws from a
 forked torch generator seeded from the run seed, so it never moves the training stream.
 
-A world whose physics fails (``iso_mj.sim.PhysicsError``) ends its episode; that step is
-stored as a cut (truncated, reward 0, next observation = the last one) and counted in
-``physics_errors``.
+A world whose physics fails (``iso_mj.sim.PhysicsError``) ends its episode, is counted in
+``physics_errors``, and its step reaches the learner with every robot masked out (no
+learner learns from a step that did not happen).
 
 Events go to subscribers (``Callback``): on_start, on_train_step, on_episode, on_eval,
 on_end.  ``RichProgress`` is the progress bar.  An env step counts one step of one world.
@@ -220,8 +220,11 @@ class Runner:
         carry = self.learner.reset_carry(self.carry, self.starts)
         out = self.learner.act(r.obs, r.masks, explore=True, carry=carry)
         b = r.step(out.actions)  # finished worlds are reset from their seed generators
+        # A world whose physics failed took no real step: its robots leave this transition
+        # (mask False), so no learner learns from it.
+        masks = b.masks & ~b.failed[:, None] if b.failed.any() else b.masks
         batch = Transition(
-            obs=b.obs, state=b.state, masks=b.masks, actions=out.actions, rewards=b.rewards,
+            obs=b.obs, state=b.state, masks=masks, actions=out.actions, rewards=b.rewards,
             next_obs=b.next_obs, next_state=b.next_state, next_masks=b.next_masks, terminated=b.terminated,
             truncated=b.truncated, labels=b.labels, carry=carry,
         )
