@@ -478,6 +478,13 @@ def test_presets_load_by_name_layered_on_the_defaults():
         make_env("collection_v0")
 
 
+@pytest.mark.parametrize("preset", ["collection-easy", "collection-hard"])
+def test_presets_pass_the_pettingzoo_api_test(preset):
+    from pettingzoo.test import parallel_api_test
+
+    parallel_api_test(make_env(preset, n_agents=3, max_steps=40), num_cycles=50)
+
+
 def test_presets_run_from_the_cli():
     result = CliRunner().invoke(app, ["env", "collection-easy", "--agents", "2", "--episodes", "1", "--set", "max_steps=30"])
     assert result.exit_code == 0, result.output
