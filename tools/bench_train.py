@@ -12,8 +12,9 @@ on the shared machine hits every figure alike):
   <algo>   `iso-mj train --algo mappo` (or --algo), the same engine and worlds
 
 and prints env steps/s (training only: Runner's env_steps / train seconds, evaluation not
-counted), the learner's share as <algo> / random, and the engine's own cost per world-step
-(Rollout.step wall time less the time inside env.step, T = 1).  Goal of issue 11: MAPPO on
+counted) and the learner's share as <algo> / random.  The engine's own cost per world-step
+is measured apart, in CPU time on null worlds (navigation's shapes, a step that costs
+nothing): a bare dict loop against the same steps through Rollout.step.  Goal of issue 11: MAPPO on
 navigation n = 4 at >= 3,200 env steps/s on this 2-core machine.
 """
 
@@ -51,6 +52,79 @@ def bare_env_steps_per_s(n: int, K: int, steps: int, seed: int = 0) -> float:
             e.state()
             done += 1
     return done / (time.perf_counter() - t0)
+
+
+class _NullWorld:
+    """A world with navigation's shapes (n robots, 31 observations, labels, a state) whose step
+    costs almost nothing: what the engine adds per world-step, without physics noise."""
+
+    intents = ("Navigate", "Avoid", "Wait", "Replan")
+
+    def __init__(self, n: int, length: int = 200):
+        import gymnasium
+
+        self.possible_agents = [f"robot_{i}" for i in range(n)]
+        self._obs_space = gymnasium.spaces.Box(-2.0, 2.0, (31,), np.float32)
+        self._act_space = gymnasium.spaces.Discrete(5)
+        self.state_space = gymnasium.spaces.Box(-2.0, 2.0, (8 * n,), np.float32)
+        self._obs, self._state, self.length = np.zeros((n, 31), np.float32), np.zeros(8 * n, np.float32), length
+        self.agents, self.episode_stats = [], {}
+
+    def observation_space(self, agent):
+        return self._obs_space
+
+    def action_space(self, agent):
+        return self._act_space
+
+    def reset(self, seed=None, options=None):
+        self.agents, self.t, self.episode_stats = list(self.possible_agents), 0, {"return": 0.0, "success": 0.0}
+        return dict(zip(self.agents, self._obs)), {a: {"intent": 0} for a in self.agents}
+
+    def step(self, actions):
+        agents = self.agents
+        np.asarray([actions[a] for a in agents])
+        self.t += 1
+        end = self.t >= self.length
+        out = (dict(zip(agents, self._obs)), dict.fromkeys(agents, 0.1), dict.fromkeys(agents, False),
+               dict.fromkeys(agents, end), {a: {"intent": 0} for a in agents})
+        if end:
+            self.agents = []
+        return out
+
+    def state(self):
+        return self._state.copy()
+
+
+def engine_overhead_us(n: int, K: int, steps: int = 1500, rounds: int = 3) -> tuple[float, float]:
+    """(bare loop, engine) CPU microseconds per world-step on null worlds (process time, so that
+    other processes on the machine do not count)."""
+    from iso_mj.rollout import Rollout, WorldSeeds
+
+    actions = np.random.default_rng(0).integers(0, 5, size=(steps, K, n))
+    envs = [_NullWorld(n) for _ in range(K)]
+    for e in envs:
+        e.reset()
+    rollout = Rollout([_NullWorld(n) for _ in range(K)], seeder=WorldSeeds([np.random.default_rng(k) for k in range(K)]))
+    rollout.start()
+
+    def bare() -> float:
+        t0 = time.process_time()
+        for s in range(steps):
+            for k, e in enumerate(envs):
+                if not e.agents:
+                    e.reset()
+                e.step(dict(zip(e.agents, actions[s, k])))
+                e.state()
+        return (time.process_time() - t0) / (steps * K) * 1e6
+
+    def engine() -> float:
+        t0 = time.process_time()
+        for s in range(steps):
+            rollout.step(actions[s])
+        return (time.process_time() - t0) / (steps * K) * 1e6
+
+    b, e = min(bare() for _ in range(rounds)), min(engine() for _ in range(rounds))
+    return b, e
 
 
 def train_steps_per_s(algo: str, n: int, K: int, T: int, steps: int, learner_cfg: dict | None = None) -> dict:
@@ -96,18 +170,18 @@ def main(argv=None) -> int:
                     key = f"{name}/T{T}"
                     if r["steps_per_s"] > best.get(key, 0.0):
                         best[key], extra[key] = r["steps_per_s"], r
+        null_bare, null_engine = engine_overhead_us(n, K)
+        overhead_us = null_engine - null_bare
+        print(f"navigation n={n:2d} K={K}: engine overhead {overhead_us:.1f} us CPU per world-step (null worlds: "
+              f"bare loop {null_bare:.1f} us, through the engine {null_engine:.1f} us)", flush=True)
         for T in args.threads:
             rnd, alg = best[f"random/T{T}"], best[f"{algo}/T{T}"]
-            e = extra[f"random/T{T}"]
-            overhead_us = (e["rollout_s"] - e["env_s"]) / e["steps"] * 1e6 if T == 1 else None
             row = {"n": n, "K": K, "threads": T, "env_alone": best["env"], "random": rnd, algo: alg,
                    "share_of_random": alg / rnd, "random_share_of_env": rnd / best["env"],
                    "engine_overhead_us_per_step": overhead_us, "algo": algo}
             results.append(row)
-            over = f"{overhead_us:.0f} us" if overhead_us is not None else "-"
             print(f"navigation n={n:2d} K={K} T={T}: env alone {best['env']:7,.0f}/s | random {rnd:7,.0f}/s "
-                  f"({rnd / best['env']:.2f} of env alone) | {algo} {alg:7,.0f}/s ({alg / rnd:.2f} of random) | "
-                  f"engine overhead {over} per world-step", flush=True)
+                  f"({rnd / best['env']:.2f} of env alone) | {algo} {alg:7,.0f}/s ({alg / rnd:.2f} of random)", flush=True)
     goal = next((r for r in results if r["n"] == 4 and r["algo"] == "mappo"), None)
     if goal is not None:
         top = max(r["mappo"] for r in results if r["n"] == 4)

@@ -1,4 +1,9 @@
-"""Policies by name, for the commands that run one: heuristic, random, or a checkpoint."""
+"""Policies by name, for the commands that run one: heuristic, random, or a checkpoint.
+
+A scripted policy is ``policy(env) -> {agent: action}`` (it reads the world itself and runs
+inside each world's process); a checkpoint gives a batch policy (`CheckpointPolicy`) that
+acts for every world of the rollout at once from its arrays. Every episode loop takes
+either (iso_mj.rollout.run_episodes)."""
 
 from __future__ import annotations
 
@@ -6,6 +11,7 @@ from pathlib import Path
 
 from iso_mj.envs.base import MujocoParallelEnv
 from iso_mj.envs.heuristics import Policy, heuristic_for, random_policy
+from iso_mj.rollout import BatchPolicy
 
 POLICY_HELP = ("heuristic | random | noisy[:EPS] (heuristic, each action random with prob. EPS, default 0.3) | "
                "mix[:CHECKPOINT] (data-gathering mix: waits, yields, detours over the heuristic or a checkpoint) | "
@@ -31,8 +37,9 @@ def noisy(policy: Policy, epsilon: float) -> Policy:
     return act
 
 
-def resolve_policy(spec: str, env: MujocoParallelEnv) -> Policy:
-    """The policy called `spec` for `env`; a path loads a trained learner's checkpoint."""
+def resolve_policy(spec: str, env: MujocoParallelEnv, explore: bool = False) -> Policy | BatchPolicy:
+    """The policy called `spec` for `env`; a path loads a trained learner's checkpoint (greedy,
+    or sampled with `explore`)."""
     if spec == "heuristic":
         return heuristic_for(env.world_name)
     if spec == "random":
@@ -52,5 +59,5 @@ def resolve_policy(spec: str, env: MujocoParallelEnv) -> Policy:
     if path.exists():
         from iso_mj.experiment.checkpoints import load_policy
 
-        return load_policy(path, env)
+        return load_policy(path, env, explore=explore)
     raise ValueError(f"unknown policy {spec!r}: expected {POLICY_HELP} (no file at {path})")
