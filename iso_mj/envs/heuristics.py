@@ -157,6 +157,9 @@ _collection_plans: "weakref.WeakKeyDictionary[MujocoParallelEnv, _CollectionPlan
 PAIR_OFFSET = 0.26  # the two robots of a heavy pair sit this far either side of its axis
 
 
+_RING = np.stack([np.cos(np.arange(16) * np.pi / 8), np.sin(np.arange(16) * np.pi / 8)], axis=1)
+
+
 def _wrap(angle):
     return (angle + np.pi) % (2.0 * np.pi) - np.pi
 
@@ -266,8 +269,14 @@ def collection_heuristic(env: MujocoParallelEnv) -> dict:
             out = pos[i] - env.depot
             spread = np.hypot(out[0], out[1])
             if spread < env.config.depot_radius + 1.5:
-                out = out / spread if spread > 1e-6 else np.array([1.0, 0.0])
-                travel[i], targets[i] = True, env.depot + out * (env.config.depot_radius + 2.0)
+                # Leave by the point of a ring around the depot that is near, but away from
+                # the loads coming in (leaving straight out can block a pair towing in).
+                ring = env.depot + (env.config.depot_radius + 2.0) * _RING
+                score = -0.5 * np.hypot(*(ring - pos[i]).T)
+                loads = env.resource_positions[np.unique(grip[grip >= 0])]
+                if len(loads):
+                    score += np.minimum(np.hypot(*(ring[:, None] - loads[None]).transpose(2, 0, 1)).min(axis=1), 3.0)
+                travel[i], targets[i] = True, ring[np.argmax(score)]
             continue
         centre, radius = env.resource_positions[r], env.resource_radii[r]
         to_depot = env.depot - centre
@@ -289,6 +298,10 @@ def collection_heuristic(env: MujocoParallelEnv) -> dict:
                     continue
             targets[i], reverse[i] = env.depot + (pos[i] - centre), True
             if heavy[r]:
+                # Both robots of a pair pull the same way, along the resource's line to the
+                # depot (aiming each at its own offset point makes them splay apart and stall
+                # near the depot, where those points' directions diverge).
+                targets[i] = pos[i] + u
                 aim[i], tolerance[i] = True, 0.25  # no avoidance: the partner is alongside
             else:
                 travel[i], tolerance[i] = True, 0.3
