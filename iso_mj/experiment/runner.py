@@ -148,8 +148,9 @@ class Runner:
         self.learner: Learner = make_learner(learner, self.spec, self.learner_cfg, seed=rc.seed)
         # The worlds: built before the learner's buffers grow, so that forked workers stay small.
         worlds = env_factory if T > 1 else [probe] + [env_factory(i) for i in range(1, K)]
+        # this process also runs the learner: its own chunk of worlds is half a worker's
         self.rollout = Rollout(worlds, K, T, layout=layout, seeder=WorldSeeds(self.seed_rngs),
-                               max_episode_steps=rc.max_episode_steps)
+                               max_episode_steps=rc.max_episode_steps, main_share=0.5)
         E = min(K, rc.eval_episodes)
         self.eval_rollout = Rollout(env_factory, E, min(T, E), first_index=K, layout=layout,
                                     max_episode_steps=rc.max_episode_steps)

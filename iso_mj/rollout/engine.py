@@ -218,6 +218,15 @@ class _Remote:
 # --------------------------------------------------------------------------- the engine
 
 
+def _split_worlds(K: int, T: int, main_share: float = 1.0) -> list[tuple[int, int]]:
+    """T contiguous (start, stop) chunks of K worlds: chunk 0 gets `main_share` of an even share
+    (at least one world), the others split the rest evenly."""
+    first = K if T == 1 else min(K - (T - 1), max(1, int(round(K / T * main_share))))
+    rest = np.linspace(first, K, T).round().astype(int)
+    edges = [0, *rest.tolist()]
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+
+
 @dataclass
 class _Stats:
     steps: int = 0  # env steps (one step of one world each)
@@ -234,6 +243,9 @@ class Rollout:
     run inside each world's process when `step()` gets no actions.  `seeder(world)` gives the
     (seed, episode) of the next episode of a world that finished, or None to leave it idle.
     `backend`: serial (T = 1), processes (default for T > 1) or threads (kept to measure).
+    `main_share`: with processes, this process's chunk holds `main_share` of an even share of
+    the worlds (at least one), the workers the rest: the runner gives 0.5, since this process
+    also runs the learner between steps.
     """
 
     def __init__(
@@ -251,6 +263,7 @@ class Rollout:
         use_state: bool | None = None,
         layout: Layout | None = None,
         backend: str | None = None,
+        main_share: float = 1.0,
     ):
         if callable(worlds) and not isinstance(worlds, (list, tuple)):
             if num_envs is None:
@@ -283,8 +296,7 @@ class Rollout:
             probe = probe if probe is not None else factory(first_index)
             layout = Layout.of(probe, use_state)
         self.layout = layout
-        bounds = np.linspace(0, num_envs, threads + 1).round().astype(int)
-        self.bounds = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+        self.bounds = _split_worlds(num_envs, threads, main_share if backend == "processes" else 1.0)
         self._remotes: list[_Remote] = []
         self._chunks: list[_Chunk] = []
         self._pool = None
