@@ -177,3 +177,20 @@ def test_bad_action_shape_is_an_error():
     rollout.start()
     with pytest.raises(ValueError, match=r"\(K, N"):
         rollout.step(np.zeros((2, 3), np.int64))
+
+
+def test_idle_worlds_have_nothing_in_play():
+    from iso_mj.rollout import Subscriber
+
+    seen = []
+
+    class Watch(Subscriber):
+        def on_step(self, rollout, batch):
+            seen.append((batch.active.copy(), batch.masks.copy(), batch.labels.copy()))
+
+    # 4 episodes cut at 5 steps on 3 worlds: two worlds sit idle while the fourth episode runs
+    records, _ = run_episodes(nav, random_policy, 4, 0, num_envs=3, max_episode_steps=5, subscribers=[Watch()])
+    assert [r["episode"] for r in records] == [0, 1, 2, 3]
+    assert any(not active.all() for active, _, _ in seen)
+    for active, masks, labels in seen:
+        assert not masks[~active].any() and (labels[~active] == -1).all()

@@ -129,7 +129,8 @@ class _Chunk:
         failed = np.zeros(k, bool)
         records, raw = {}, {}
         for j, slot in enumerate(self.slots):
-            if not active[j]:
+            if not active[j]:  # an idle world: nothing in play
+                self.masks[j], self.labels[j] = False, -1
                 continue
             tr, dn, rec, rw = slot.step(None if actions is None else actions[j], out_actions[j], next_obs[j],
                                         rewards[j], terminated[j], next_state[j], self.masks[j], self.labels[j])
