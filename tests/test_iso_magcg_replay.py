@@ -302,6 +302,13 @@ def test_td_target_is_the_min_of_the_twin_targets():
     y = learner.td_target(r, term, torch.zeros(2, S), torch.zeros(2, N, 1), torch.ones(2, N, dtype=torch.bool))
     expect = torch.tensor([[0.5 + 0.9 * 1.0, 0.0 + 0.9 * 2.0, 1.0], [1.0 + 0.9 * -6.0, -1.0, 0.0 + 0.9 * 3.0]])
     torch.testing.assert_close(y, expect)
+    # beta = 0: the mean of the twins; beta = 0.5 halfway between mean and min
+    learner.config = learner.config.model_copy(update={"twin_pessimism": 0.0})
+    y0 = learner.td_target(r, term, torch.zeros(2, S), torch.zeros(2, N, 1), torch.ones(2, N, dtype=torch.bool))
+    torch.testing.assert_close(y0, r + 0.9 * (~term).float() * (q1 + q2) / 2)
+    learner.config = learner.config.model_copy(update={"twin_pessimism": 0.5})
+    yh = learner.td_target(r, term, torch.zeros(2, S), torch.zeros(2, N, 1), torch.ones(2, N, dtype=torch.bool))
+    torch.testing.assert_close(yh, (y + y0) / 2)
 
 
 def test_both_critics_train_and_differ():

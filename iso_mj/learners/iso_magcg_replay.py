@@ -145,6 +145,8 @@ class ISOMAGCGReplayConfig(LearnerConfig):
     tau: float = Field(0.05, gt=0, le=1, description="Soft target update coefficient (Table 5: 0.005, too slow to "
                                                      "propagate values in a benchmark's updates; module docstring).")
     target_update_every: int = Field(0, ge=0, description="K > 0: copy the targets outright every K updates (tau unused).")
+    twin_pessimism: float = Field(1.0, ge=0, le=1, description="beta of the twin target mean - beta |Q1' - Q2'| / 2: "
+                                                               "1 = min(Q1', Q2') (TD3), 0 = their mean.")
     batch_size: int = Field(256, ge=1, description="Replay batch size (Table 5).")
     buffer_size: int = Field(100_000, ge=1, description="Replay capacity in transitions (one world step each). Ours.")
     learning_starts: int = Field(1000, ge=0, description="Transitions stored before the first update. Ours.")
@@ -465,11 +467,14 @@ class ISOMAGCGReplay(Learner):
 
     def td_target(self, rewards: Tensor, terminated: Tensor, next_state: Tensor, slots_next: Tensor,
                   next_mask: Tensor) -> Tensor:
-        """y = r + gamma (1 - terminated) min(Q1', Q2')(s', slots') (B, N), no gradient."""
+        """y = r + gamma (1 - terminated) min(Q1', Q2')(s', slots') (B, N), no gradient (with
+        twin_pessimism beta < 1: mean(Q1', Q2') - beta |Q1' - Q2'| / 2 in place of the min)."""
         with torch.no_grad():
             q1 = self.critic_target(next_state, slots_next, next_mask)
             q2 = self.critic2_target(next_state, slots_next, next_mask)
-            return rewards + self.config.gamma * (~terminated).to(rewards.dtype) * torch.minimum(q1, q2)
+            beta = self.config.twin_pessimism
+            q = torch.minimum(q1, q2) if beta == 1.0 else 0.5 * (q1 + q2) - 0.5 * beta * (q1 - q2).abs()
+            return rewards + self.config.gamma * (~terminated).to(rewards.dtype) * q
 
     def _next_actions(self, next_obs: Tensor, p_next: Tensor) -> Tensor:
         """a' of the TD target: sampled from the target actor (Discrete) or its smoothed tanh (Box)."""
