@@ -3,7 +3,8 @@
 # results/gain_accuracy/<world>/:
 #   - labelled data from the data-gathering mix (`--policy mix`, iso_mj.intent.gathering:
 #     waits, yields, detours, support, hold over the heuristic) so that every intention
-#     has a share of 10% or more; training seeds 100.., test seeds 900.. (never seen);
+#     has a share of 10% or more (collection: noisy:0.3, which has that already);
+#     training seeds 100.., test seeds 900.. (never seen);
 #   - labels_train.json / labels_test.json: `iso-mj labels stats` (Table 2 for our data);
 #   - metrics.json: GAIN (Table 5 defaults: hidden 128, K = 4 heads, 3 layers) trained on
 #     80% of the training episodes with weight decay, dropout, label smoothing and input
@@ -23,11 +24,11 @@ data=${DATA:-$(mktemp -d)}
 worlds=${WORLDS:-"navigation defense collection"}
 budget=${SECONDS_BUDGET:-480}
 export OMP_NUM_THREADS=1
-run() {  # world agents train_episodes test_episodes
-  local world=$1 n=$2 train=$3 test=$4
+run() {  # world agents train_episodes test_episodes policy
+  local world=$1 n=$2 train=$3 test=$4 policy=$5
   mkdir -p "$out/$world"
-  [ -f "$data/$world-train.npz" ] || "$bin/iso-mj" labels collect --scenario "$world" --agents "$n" --episodes "$train" --seed 100 --policy mix --out "$data/$world-train.npz"
-  [ -f "$data/$world-test.npz" ] || "$bin/iso-mj" labels collect --scenario "$world" --agents "$n" --episodes "$test" --seed 900 --policy mix --out "$data/$world-test.npz"
+  [ -f "$data/$world-train.npz" ] || "$bin/iso-mj" labels collect --scenario "$world" --agents "$n" --episodes "$train" --seed 100 --policy "$policy" --out "$data/$world-train.npz"
+  [ -f "$data/$world-test.npz" ] || "$bin/iso-mj" labels collect --scenario "$world" --agents "$n" --episodes "$test" --seed 900 --policy "$policy" --out "$data/$world-test.npz"
   "$bin/iso-mj" labels stats "$data/$world-train.npz" --json > "$out/$world/labels_train.json"
   "$bin/iso-mj" labels stats "$data/$world-test.npz" --json > "$out/$world/labels_test.json"
   "$bin/python" - "$data/$world-train.npz" "$data/$world-test.npz" "$out/$world" "$budget" <<'EOF'
@@ -86,8 +87,8 @@ EOF
 }
 for w in $worlds; do
   case $w in
-    navigation) run navigation 4 80 25 ;;
-    defense) run defense 8 160 50 ;;
-    collection) run collection 6 12 4 ;;
+    navigation) run navigation 4 80 25 mix ;;
+    defense) run defense 8 160 50 mix ;;
+    collection) run collection 6 12 4 noisy:0.3 ;;  # its noisy data has every share >= 14% already
   esac
 done
