@@ -52,9 +52,11 @@ BENCH_LEARNER: dict[str, dict] = {
     "iso_magcg": {},  # the on-policy default: Table 5 nets on MAPPO's PPO (iso_mj/learners/iso_magcg.py)
     # Algorithm 1's replay core: full-size Table 5 nets cost ~110-200 ms per update on the 2-core
     # machine, so smaller nets at one update of batch 128 per 4 env steps (issue 6's settings);
-    # since issue 12 its own defaults bring twin critics, tau 0.05 and critic masking.
+    # since issue 12 its own defaults bring twin critics, tau 0.05 and critic masking; the twin
+    # target at beta 0.25, not the min (the min under-estimated: iso_mj/learners/iso_magcg_replay.py).
     "iso_magcg_replay": {"update_every": 4.0, "learning_starts": 2000, "batch_size": 128, "actor_hidden": [128, 64],
-                  "critic_hidden": [128, 64], "gain_hidden": 64, "gain_layers": 1, "entropy_coef": 0.05},
+                  "critic_hidden": [128, 64], "gain_hidden": 64, "gain_layers": 1, "entropy_coef": 0.05,
+                         "twin_pessimism": 0.25},
 }
 # Per-world env settings: navigation uses the potential-based progress shaping (Ng et al. 1999).
 BENCH_ENV: dict[str, dict] = {"navigation": {"reward_progress": 2.0}}

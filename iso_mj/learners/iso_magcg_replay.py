@@ -30,6 +30,16 @@ normalised units.  Taking the min of two independently trained estimates holds b
 overestimation that a faster target otherwise feeds on (issue 12: tau 0.05 with one
 critic gave Q +8.3 against a return of -5.3).  Without the twin, nothing did.
 
+The min has a price: E[min(Q1', Q2')] = mean - E|Q1' - Q2'| / 2, a per-backup bias that
+the bootstrap compounds over the horizon 1/(1 - gamma).  Measured (navigation n = 4,
+``tools/bench_learning.py``'s small nets, one seed): mean |Q1' - Q2'| = 0.36 at 24k env
+steps, and mean Q fell -4.8 / -13.7 / -21.4 at 8k / 16k / 24k steps against Monte-Carlo
+returns of -6 to -8 (``tools/diag_replay_q.py``), where the single-critic code stood at
++1.1 against -7.1 at 24k.  ``twin_pessimism`` = beta generalises the target to
+mean(Q1', Q2') - beta |Q1' - Q2'| / 2 (beta = 1 is exactly the min, the default, as
+TD3; beta = 0 the mean): beta = 0.25 gave Q -5.1 against -7.2 at 16k steps (the newest
+quarter of the replay: -6.4 against -6.1), and is the benchmark's setting.
+
 **[mend] Target updates that propagate within the budget.**  Values travel one Bellman
 backup per target refresh, so with soft updates the horizon 1/(1 - gamma) needs about
 1/(tau (1 - gamma)) updates: 20k at Table 5's tau = 0.005, more than a benchmark makes.
@@ -97,9 +107,9 @@ in agent i's slot, a_-i = tanh(pi_hat(o_-i)), pi_i the action in ||.||^2.
 ``agea/contribution/agent_j``, and ``critic/q_mean``, ``critic/q2_mean``,
 ``critic/target_mean``, ``critic/masked_fraction``, ``actor/entropy``.
 
-Choices the paper leaves open, ours: the twin critics, the target's sampled next action,
-tau = 0.05, the masking scheme and probability (0.25, the on-policy default's), one
-pi_hat sample for the others, Qmin for the discrete actor and Q1 for Box.
+Choices the paper leaves open, ours: the twin critics and their beta, the target's sampled
+next action, tau = 0.05, the masking scheme and probability (0.25, the on-policy
+default's), one pi_hat sample for the others, Qmin for the discrete actor and Q1 for Box.
 ``tools/diag_replay_q.py`` measures mean Q against Monte-Carlo returns of a checkpoint.
 """
 
