@@ -144,17 +144,18 @@ def main(argv=None) -> int:
     p.add_argument("--agents", type=int, nargs="+", default=[4, 20])
     p.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     p.add_argument("--num-envs", type=int, default=8)
-    p.add_argument("--algo", default=None, help="Learner to time (default: mappo if it exists, else random).")
+    p.add_argument("--algo", nargs="+", default=None,
+                   help="Learners to time side by side (default: mappo if it exists, else random), e.g. mappo iso_magcg.")
     p.add_argument("--steps", type=int, default=None, help="Env steps per timed run (default 8192 at n = 4, 4096 at n = 20).")
     p.add_argument("--repeats", type=int, default=2)
     p.add_argument("--json", default=None, help="Also write the figures to this JSON file.")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
-    algo = args.algo
-    if algo is None:
+    algos = args.algo
+    if algos is None:
         from iso_mj.learners.base import _MODULES
 
-        algo = "mappo" if "mappo" in _MODULES else "random"
+        algos = ["mappo" if "mappo" in _MODULES else "random"]
     K = args.num_envs
     results = []
     for n in args.agents:
@@ -165,7 +166,7 @@ def main(argv=None) -> int:
             v = bare_env_steps_per_s(n, K, steps // 2)
             best["env"] = max(best.get("env", 0.0), v)
             for T in args.threads:
-                for name in dict.fromkeys(["random", algo]):
+                for name in dict.fromkeys(["random", *algos]):
                     r = train_steps_per_s(name, n, K, T, steps)
                     key = f"{name}/T{T}"
                     if r["steps_per_s"] > best.get(key, 0.0):
@@ -175,16 +176,21 @@ def main(argv=None) -> int:
         print(f"navigation n={n:2d} K={K}: engine overhead {overhead_us:.1f} us CPU per world-step (null worlds: "
               f"bare loop {null_bare:.1f} us, through the engine {null_engine:.1f} us)", flush=True)
         for T in args.threads:
-            rnd, alg = best[f"random/T{T}"], best[f"{algo}/T{T}"]
-            row = {"n": n, "K": K, "threads": T, "env_alone": best["env"], "random": rnd, algo: alg,
-                   "share_of_random": alg / rnd, "random_share_of_env": rnd / best["env"],
-                   "engine_overhead_us_per_step": overhead_us, "algo": algo}
-            results.append(row)
-            print(f"navigation n={n:2d} K={K} T={T}: env alone {best['env']:7,.0f}/s | random {rnd:7,.0f}/s "
-                  f"({rnd / best['env']:.2f} of env alone) | {algo} {alg:7,.0f}/s ({alg / rnd:.2f} of random)", flush=True)
+            for algo in algos:
+                rnd, alg = best[f"random/T{T}"], best[f"{algo}/T{T}"]
+                row = {"n": n, "K": K, "threads": T, "env_alone": best["env"], "random": rnd, algo: alg,
+                       "share_of_random": alg / rnd, "random_share_of_env": rnd / best["env"],
+                       "engine_overhead_us_per_step": overhead_us, "algo": algo}
+                results.append(row)
+                print(f"navigation n={n:2d} K={K} T={T}: env alone {best['env']:7,.0f}/s | random {rnd:7,.0f}/s "
+                      f"({rnd / best['env']:.2f} of env alone) | {algo} {alg:7,.0f}/s ({alg / rnd:.2f} of random)",
+                      flush=True)
+            if len(algos) > 1:  # learners against the first one, measured in the same rounds
+                first = best[f"{algos[0]}/T{T}"]
+                print("  ratios: " + ", ".join(f"{a} / {algos[0]} = {best[f'{a}/T{T}'] / first:.2f}" for a in algos[1:]))
     goal = next((r for r in results if r["n"] == 4 and r["algo"] == "mappo"), None)
     if goal is not None:
-        top = max(r["mappo"] for r in results if r["n"] == 4)
+        top = max(r["mappo"] for r in results if r["n"] == 4 and r["algo"] == "mappo")
         print(f"goal: MAPPO navigation n=4 >= 3,200 env steps/s; best here {top:,.0f} ({'MET' if top >= 3200 else 'NOT MET'})")
     if args.json:
         with open(args.json, "w") as f:
