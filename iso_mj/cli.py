@@ -459,7 +459,8 @@ def eval_command(
     if at is not None:
         console.print(f"paper: σ = {PAPER_NOISE_CLAIM['sigma']} costs {PAPER_NOISE_CLAIM['tsr_drop_percent']}% TSR; "
                       f"here: {fmt(at['tsr_drop_percent'], '.1f')} % (greedy), {fmt(at['tsr_drop_percent_sampled'], '.1f')} % (sampled)"
-                      " (n/a: no success at σ = 0 to lose)")
+                      + (" (n/a: no success at σ = 0 to lose)" if None in (at["tsr_drop_percent"], at["tsr_drop_percent_sampled"])
+                         else "; a negative drop is a gain"))
     console.print(f"wrote {folder / 'noise.json'} and {folder / 'noise.png'}")
 
 
