@@ -607,8 +607,9 @@ def algos_command(
         console.print(table)
         return
     table = Table(title="learners (iso-mj train --algo NAME; iso-mj algos NAME for every setting)")
-    for col in ("learner", "Discrete", "Box", "on-policy", "central critic", "defaults"):
-        table.add_column(col)
+    for col in ("learner", "Discrete", "Box", "on-policy", "central critic"):
+        table.add_column(col, no_wrap=True)
+    table.add_column("defaults", overflow="fold", ratio=1)  # the long column folds; the flags stay readable
     yes = lambda flag: "yes" if flag else "-"  # noqa: E731
     for key, entry in learners.items():
         cls = entry.cls
