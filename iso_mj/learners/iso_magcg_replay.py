@@ -136,6 +136,7 @@ from iso_mj.learners.base import (
     Transition,
     register,
 )
+from iso_mj.learners.offpolicy import run_due_updates
 from iso_mj.models.gain import GAIN, GAINConfig
 
 __all__ = ["ISOMAGCGReplay", "ISOMAGCGReplayConfig", "action_values", "expected_values", "mlp"]
@@ -439,20 +440,7 @@ class ISOMAGCGReplay(Learner):
 
     def update(self) -> dict[str, float]:
         """Run the gradient updates due since the last call; mean metrics, {} if none."""
-        if not self.ready():
-            self._due = 0.0
-            return {}
-        n = int(self._due)
-        self._due -= n
-        if n == 0:
-            return {}
-        acc: dict[str, float] = {}
-        for _ in range(n):
-            for k, v in self._update_once().items():
-                acc[k] = acc.get(k, 0.0) + v
-        out = {k: v / n for k, v in acc.items()}
-        out["train/updates"] = float(self.n_updates)
-        return out
+        return run_due_updates(self, self.ready())
 
     def _batch(self) -> dict[str, Tensor]:
         raw = self.buffer.sample(self.np_rng, self.config.batch_size)

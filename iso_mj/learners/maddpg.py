@@ -35,7 +35,7 @@ from pydantic import Field
 from torch import Tensor, nn
 
 from iso_mj.learners.base import ActOutput, EnvSpec, Learner, LearnerConfig, Transition, register
-from iso_mj.learners.offpolicy import StepBuffer, check_finite, soft_update, transition_rows
+from iso_mj.learners.offpolicy import StepBuffer, check_finite, run_due_updates, soft_update, transition_rows
 
 __all__ = ["MADDPG", "MADDPGConfig", "AgentwiseMLP"]
 
@@ -171,20 +171,7 @@ class MADDPG(Learner):
         self._due += len(batch.obs) / self.config.update_every
 
     def update(self) -> dict[str, float]:
-        if len(self.buffer) < max(self.config.learning_starts, 1):
-            self._due = 0.0
-            return {}
-        n = int(self._due)
-        self._due -= n
-        if n == 0:
-            return {}
-        acc: dict[str, float] = {}
-        for _ in range(n):
-            for k, v in self._update_once().items():
-                acc[k] = acc.get(k, 0.0) + v
-        out = {k: v / n for k, v in acc.items()}
-        out["train/updates"] = float(self.n_updates)
-        return out
+        return run_due_updates(self, len(self.buffer) >= max(self.config.learning_starts, 1))
 
     def _update_once(self) -> dict[str, float]:
         c, N = self.config, self.N

@@ -47,6 +47,7 @@ __all__ = [
     "hard_update",
     "masked_mean",
     "mlp",
+    "run_due_updates",
     "soft_update",
     "transition_rows",
 ]
@@ -89,6 +90,26 @@ def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
         pt.lerp_(ps, tau)
     for bt, bs in zip(target.buffers(), source.buffers()):
         bt.copy_(bs)
+
+
+def run_due_updates(learner, ready: bool) -> dict[str, float]:
+    """The gradient updates a replay learner owes (``learner._due``, one per ``update_every``
+    stored transitions), each by ``learner._update_once()``; their mean metrics, {} if none.
+    Before the buffer is ``ready`` nothing is owed."""
+    if not ready:
+        learner._due = 0.0
+        return {}
+    n = int(learner._due)
+    learner._due -= n
+    if n == 0:
+        return {}
+    acc: dict[str, float] = {}
+    for _ in range(n):
+        for k, v in learner._update_once().items():
+            acc[k] = acc.get(k, 0.0) + v
+    out = {k: v / n for k, v in acc.items()}
+    out["train/updates"] = float(learner.n_updates)
+    return out
 
 
 class EpsilonSchedule:
@@ -391,20 +412,9 @@ class RecurrentQLearner(Learner):
     # ------------------------------------------------------------------ learning
 
     def update(self) -> dict[str, float]:
-        if len(self.buffer) < max(self.config.learning_starts, 1):
-            self._due = 0.0
-            return {}
-        n = int(self._due)
-        self._due -= n
-        if n == 0:
-            return {}
-        acc: dict[str, float] = {}
-        for _ in range(n):
-            for k, v in self._update_once().items():
-                acc[k] = acc.get(k, 0.0) + v
-        out = {k: v / n for k, v in acc.items()}
-        out["train/updates"] = float(self.n_updates)
-        out["train/epsilon"] = self.epsilon(self.env_steps)
+        out = run_due_updates(self, len(self.buffer) >= max(self.config.learning_starts, 1))
+        if out:
+            out["train/epsilon"] = self.epsilon(self.env_steps)
         return out
 
     def _window(self) -> dict[str, Tensor]:
