@@ -140,7 +140,7 @@ class ISOMAGCG(MAPPO):
         self.pi_hat = PolicyEstimate(self.actor, cfg.agea_beta)
         self._np_rng = np.random.default_rng(seed + 2)  # GAIN/AGEA minibatches and value masking: own stream
         self._weights = torch.full((N,), 1.0 / N)
-        self._probs: np.ndarray | None = None  # p of the last explore act, stored by observe
+        self._contributions: Tensor | None = None  # c_i behind the weights of this update (logged)
         H = cfg.gain_hidden if cfg.gain else 0
         extra = {"labels": ((N,), np.int64)}
         if cfg.gain:
@@ -302,7 +302,7 @@ class ISOMAGCG(MAPPO):
         out["agea/effective_robots"] = float(1.0 / (w ** 2).sum())
         for i in range(N):
             out[f"agea/weight/agent_{i}"] = float(w[i])
-        if cfg.agea and hasattr(self, "_contributions"):
+        if cfg.agea and self._contributions is not None:
             for i in range(N):
                 out[f"agea/contribution/agent_{i}"] = float(self._contributions[i])
         with torch.no_grad():  # the potential Phi = sum_i w_i V_i - mu/2 sum_i KL_i on the rollout
