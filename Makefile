@@ -41,9 +41,11 @@ test: setup
 
 # Refresh the lock on purpose: the newest versions pyproject.toml's ranges allow, torch held
 # at the CPU build, every file hashed. Commit the new lock only with `make test` green on it.
+# (pip-compile takes index options such as PIP_EXTRA's, not pip's --disable-pip-version-check.
+# To add a dependency without moving the other pins, run the same line without --upgrade.)
 lock:
 	test -x .venv-lock/bin/pip-compile || ($(PYTHON) -m venv .venv-lock && .venv-lock/bin/pip install --quiet $(PIP) "$(PIP_TOOLS)")
-	.venv-lock/bin/pip-compile --quiet $(PIP) --upgrade --upgrade-package '$(TORCH)' --extra dev \
+	.venv-lock/bin/pip-compile --quiet $(PIP_EXTRA) --upgrade --upgrade-package '$(TORCH)' --extra dev \
 		--generate-hashes --allow-unsafe --strip-extras --no-emit-index-url --no-emit-find-links \
 		--output-file $(LOCK) pyproject.toml
 
