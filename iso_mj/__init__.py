@@ -12,7 +12,7 @@ __version__ = "0.1.0"
 
 def __getattr__(name: str) -> Any:
     if name == "make_env":
-        from iso_mj.envs.registry import make_env
+        from iso_mj.worlds.registry import make_env
 
         return make_env
     raise AttributeError(f"module 'iso_mj' has no attribute {name!r}")

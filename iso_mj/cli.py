@@ -103,7 +103,7 @@ def env_command(
 ) -> None:
     """Run a policy in a world and print TSR, return, collisions and env steps/s."""
     from iso_mj.config import ConfigError
-    from iso_mj.envs import make_env
+    from iso_mj.worlds import make_env
     from iso_mj.experiment.evaluation import run_episodes
     from iso_mj.experiment.policies import resolve_policy
 
@@ -162,7 +162,7 @@ def labels_collect(
 ) -> None:
     """Run a policy and write a labelled data set (obs, state, actions, labels, episode ids)."""
     from iso_mj.config import ConfigError
-    from iso_mj.envs import make_env
+    from iso_mj.worlds import make_env
     from iso_mj.experiment.policies import resolve_policy
     from iso_mj.intent.dataset import DatasetError, check_writable, collect_dataset, save_dataset
 
@@ -354,7 +354,7 @@ def train_command(
 ) -> None:
     """Train a learner; results in --out (summary.json has tsr, acr, ce, cs, intent_accuracy, ...)."""
     from iso_mj.config import ConfigError
-    from iso_mj.envs import make_env
+    from iso_mj.worlds import make_env
     from iso_mj.experiment.checkpoints import CheckpointError
     from iso_mj.experiment.run_folder import RunFolderError
     from iso_mj.experiment.runner import RichProgress, RunError, Runner
@@ -516,7 +516,7 @@ def record_command(
     """Record episodes of a policy to a Rerun replay (.rrd), off-screen: scene meshes, poses,
     trails, targets, events, rewards and true (and, for a checkpoint, predicted) intents."""
     from iso_mj.config import ConfigError
-    from iso_mj.envs import make_env
+    from iso_mj.worlds import make_env
     from iso_mj.experiment.policies import resolve_policy
 
     try:

@@ -14,8 +14,8 @@ import torch
 from typer.testing import CliRunner
 
 from iso_mj.cli import app
-from iso_mj.envs import make_env
-from iso_mj.envs.registry import WORLDS
+from iso_mj.worlds import make_env
+from iso_mj.worlds.registry import WORLDS
 from iso_mj.envs.wrappers import DiscretiseActions
 from iso_mj.experiment.runner import Callback, train
 from iso_mj.learners.adapt import adapt_env, adapt_factory

@@ -4,7 +4,7 @@ import pytest
 from typer.testing import CliRunner
 
 from iso_mj.cli import app
-from iso_mj.envs import make_env
+from iso_mj.worlds import make_env
 from iso_mj.experiment.runner import train
 from iso_mj.learners.base import _MODULES
 

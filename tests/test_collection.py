@@ -11,9 +11,9 @@ from typer.testing import CliRunner
 
 from iso_mj.cli import app
 from iso_mj.config import ConfigError
-from iso_mj.envs.collection import BACKWARD, FORWARD, GRIP, LEFT, RELEASE, REWARD_TERMS, STOP
-from iso_mj.envs.heuristics import collection_heuristic
-from iso_mj.envs.registry import presets
+from iso_mj.worlds.collection.task import BACKWARD, FORWARD, GRIP, LEFT, RELEASE, REWARD_TERMS, STOP
+from iso_mj.worlds.collection.heuristic import collection_heuristic
+from iso_mj.worlds.registry import presets
 from iso_mj.experiment.evaluation import run_episodes
 
 FAR = np.array([[-6.0 + 1.3 * (r % 5), 5.0 + 1.3 * (r // 5)] for r in range(10)])  # out of the way

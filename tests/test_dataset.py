@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from iso_mj import make_env
-from iso_mj.envs.heuristics import navigation_heuristic
+from iso_mj.worlds.navigation.heuristic import navigation_heuristic
 from iso_mj.intent.dataset import DatasetError, collect_dataset, load_dataset, save_dataset
 
 

@@ -7,7 +7,8 @@ import pytest
 
 from iso_mj import make_env
 from iso_mj.config import ConfigError
-from iso_mj.envs.heuristics import defense_heuristic, heuristic_for
+from iso_mj.worlds.defense.heuristic import defense_heuristic
+from iso_mj.worlds.scripted import heuristic_for
 from iso_mj.experiment.evaluation import run_episodes
 from iso_mj.sim import KIND_INTRUDER, KIND_ROBOT
 

@@ -71,7 +71,7 @@ def test_wait_stands_still_for_its_drawn_steps_then_resumes():
 
 
 def test_yield_steps_round_a_near_robot_without_closing_in():
-    from iso_mj.envs.navigation import MOVES
+    from iso_mj.worlds.navigation.task import MOVES
 
     mix = _one_robot_mix(p_yield=1.0, yield_steps=(6, 6), yield_keep=1.2)
     st = mix.new_state(2, np.random.default_rng(0))
@@ -89,7 +89,7 @@ def test_yield_steps_round_a_near_robot_without_closing_in():
 
 
 def test_detour_turns_away_from_the_current_heading():
-    from iso_mj.envs.navigation import MOVES
+    from iso_mj.worlds.navigation.task import MOVES
 
     mix = _one_robot_mix(p_detour=1.0, detour_steps=(4, 4))
     for seed in range(6):
@@ -143,7 +143,7 @@ def test_defense_mix_brings_hold_and_support_up_from_the_heuristic():
 
 def test_defense_hold_comes_to_rest_at_its_post():
     from iso_mj.intent.gathering import HOLD, DefenseMix, DefenseMixParams, ScriptedMix
-    from iso_mj.envs.heuristics import heuristic_for
+    from iso_mj.worlds.scripted import heuristic_for
 
     env = make_env("defense", n_agents=2, seed=0)
     env.reset(seed=1)

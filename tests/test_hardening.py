@@ -25,7 +25,7 @@ from typer.testing import CliRunner
 
 from iso_mj.cli import app
 from iso_mj.config import ConfigError
-from iso_mj.envs import make_env
+from iso_mj.worlds import make_env
 from iso_mj.experiment.checkpoints import FORMAT, VERSION, CheckpointError, load_checkpoint, save_checkpoint
 from iso_mj.sim import PhysicsError, PlacementError
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from iso_mj import make_env
-from iso_mj.envs.heuristics import navigation_heuristic
+from iso_mj.worlds.navigation.heuristic import navigation_heuristic
 from iso_mj.intent.dataset import LabelledDataset, collect_dataset, save_dataset
 from iso_mj.intent.dtw import DEFENSE_INTENTS, name_windows, sliding_windows
 from iso_mj.intent.quality import (
@@ -251,11 +251,11 @@ def test_labels_stats_command(nav, tmp_path):
 
 
 def test_defense_features_from_infos_match_the_true_intruders():
-    from iso_mj.envs.registry import WORLDS
+    from iso_mj.worlds.registry import WORLDS
 
     if "defense" not in WORLDS:
         pytest.skip("the defense world is not registered yet")
-    from iso_mj.envs.heuristics import defense_heuristic
+    from iso_mj.worlds.defense.heuristic import defense_heuristic
     from iso_mj.intent.dtw import defense_features
 
     env = make_env("defense", n_agents=8)

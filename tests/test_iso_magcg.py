@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from iso_mj.envs import make_env
-from iso_mj.envs.registry import WORLDS
+from iso_mj.worlds import make_env
+from iso_mj.worlds.registry import WORLDS
 from iso_mj.experiment.ablate import VARIANTS
 from iso_mj.experiment.runner import Callback, env_spec, train
 from iso_mj.learners.base import Transition, learner_config, make_learner

@@ -13,8 +13,8 @@ import torch
 from pettingzoo import ParallelEnv
 
 from iso_mj.config import ConfigError
-from iso_mj.envs import make_env
-from iso_mj.envs.registry import WORLDS
+from iso_mj.worlds import make_env
+from iso_mj.worlds.registry import WORLDS
 from iso_mj.experiment.runner import SUMMARY_KEYS, Callback, env_spec, train
 from iso_mj.learners.base import LEARNERS, Transition, learner_config, make_learner
 from iso_mj.learners.ippo import IPPO

@@ -14,7 +14,7 @@ from pettingzoo import ParallelEnv
 from typer.testing import CliRunner
 
 from iso_mj.cli import app
-from iso_mj.envs import make_env
+from iso_mj.worlds import make_env
 from iso_mj.experiment.runner import env_spec, train
 from iso_mj.learners.base import _MODULES, EnvSpec, Transition, make_learner
 from iso_mj.learners.roma import role_losses

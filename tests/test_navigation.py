@@ -7,7 +7,7 @@ import pytest
 
 from iso_mj import make_env
 from iso_mj.config import ConfigError
-from iso_mj.envs.heuristics import navigation_heuristic
+from iso_mj.worlds.navigation.heuristic import navigation_heuristic
 from iso_mj.experiment.evaluation import run_episodes
 
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from iso_mj.envs import WORLDS, make_env
-from iso_mj.envs.heuristics import random_policy
+from iso_mj.worlds import WORLDS, make_env
+from iso_mj.worlds.scripted import random_policy
 from iso_mj.viz import rerun as viz
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -158,7 +158,7 @@ def test_killed_recording_is_readable_up_to_the_last_flush(tmp_path):
         import os, sys, time
         os.environ["RERUN"] = "on"
         from iso_mj import make_env
-        from iso_mj.envs.heuristics import random_policy
+        from iso_mj.worlds.scripted import random_policy
         from iso_mj.viz.rerun import ReplayRecorder
         env = make_env("navigation", n_agents=3, seed=0, max_steps=100000)
         rec = ReplayRecorder({str(path)!r}, env, flush_every=5, flush_seconds=1e9)

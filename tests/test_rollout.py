@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from iso_mj import make_env
-from iso_mj.envs.heuristics import navigation_heuristic, random_policy
+from iso_mj.worlds.navigation.heuristic import navigation_heuristic
+from iso_mj.worlds.scripted import random_policy
 from iso_mj.rollout import BatchPolicy, Rollout, RolloutError, WorldSeeds, run_episodes, seed_episode
 
 

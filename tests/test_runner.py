@@ -11,8 +11,8 @@ import pytest
 from pettingzoo import ParallelEnv
 
 from iso_mj.config import ConfigError
-from iso_mj.envs import make_env
-from iso_mj.envs.registry import WORLDS
+from iso_mj.worlds import make_env
+from iso_mj.worlds.registry import WORLDS
 from iso_mj.experiment.checkpoints import CheckpointError, load_checkpoint, load_policy
 from iso_mj.experiment.evaluation import run_episodes
 from iso_mj.experiment.run_folder import RunFolderError
@@ -289,7 +289,7 @@ def test_every_episode_loop_goes_through_the_rollout_layer(tmp_path, monkeypatch
 
     import iso_mj.experiment.runner as runner_module
     import iso_mj.intent.dataset as dataset_module
-    from iso_mj.envs.heuristics import navigation_heuristic
+    from iso_mj.worlds.navigation.heuristic import navigation_heuristic
     from iso_mj.experiment.checkpoints import CheckpointPolicy
     from iso_mj.intent.dataset import collect_dataset
     from iso_mj.rollout import engine

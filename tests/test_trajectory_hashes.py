@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from iso_mj.envs.registry import make_env
+from iso_mj.worlds.registry import make_env
 
 HASHES = Path(__file__).parent / "data" / "trajectory_hashes.json"
 CASES = {

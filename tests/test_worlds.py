@@ -8,7 +8,7 @@ import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from iso_mj import make_env
-from iso_mj.envs import WORLDS
+from iso_mj.worlds import WORLDS
 
 # (world, n): n = 1 and the paper's smallest team, plus navigation's n = 10 of issue 2.
 CASES = [("navigation", 1), ("navigation", 4), ("navigation", 10), ("collection", 1), ("collection", 6),

@@ -164,7 +164,7 @@ def time_recorded_steps(env, actions: list[dict], steps: int, seed: int, path: s
 def bench_recording(cases: list[tuple[str, int]], steps: int, repeats: int) -> None:
     import tempfile
 
-    from iso_mj.envs import WORLDS
+    from iso_mj.worlds import WORLDS
 
     os.environ["RERUN"] = "on"  # the recorder refuses to run with Rerun logging switched off
     print("\n## Rerun replay recording: env steps/s with every step recorded vs not, random actions; goal <= 2x")

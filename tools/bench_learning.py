@@ -106,7 +106,7 @@ def world_env(args, st: dict):
 
         module = importlib.import_module(f"mpe2.{args.world.split(':', 1)[1]}")
         return module.parallel_env(N=args.n, **st["env"])
-    from iso_mj.envs import make_env
+    from iso_mj.worlds import make_env
 
     return make_env(args.world, n_agents=args.n, **st["env"])
 
@@ -120,7 +120,7 @@ def run_one(args, algo: str, seed: int, folder: Path) -> None:
     import torch
 
     torch.set_num_threads(1)
-    from iso_mj.envs import make_env
+    from iso_mj.worlds import make_env
     from iso_mj.experiment.runner import Callback, train
 
     st = settings(args)
@@ -162,7 +162,7 @@ def cost(args) -> dict:
     import torch
 
     torch.set_num_threads(1)
-    from iso_mj.envs import make_env
+    from iso_mj.worlds import make_env
     from iso_mj.experiment.runner import Runner
 
     st = settings(args)
@@ -362,7 +362,7 @@ def main() -> int:
     print(f"{args.world} n={args.n} env {st['env'] or '(defaults)'}; run {st['run']}; learners {st['learners']}")
     base.mkdir(parents=True, exist_ok=True)
     if not args.aggregate_only:
-        from iso_mj.envs import make_env
+        from iso_mj.worlds import make_env
         from iso_mj.experiment.runner import train
 
         rnd_path = base / "random" / "summary.json"

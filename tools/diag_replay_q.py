@@ -165,7 +165,7 @@ def main() -> int:
     args = ap.parse_args()
     import yaml
 
-    from iso_mj.envs import make_env
+    from iso_mj.worlds import make_env
     from iso_mj.experiment.checkpoints import learner_from_checkpoint, load_checkpoint
 
     env_cfg = {}

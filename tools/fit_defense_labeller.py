@@ -29,7 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from iso_mj import make_env
-from iso_mj.envs.heuristics import defense_heuristic, random_policy
+from iso_mj.worlds.defense.heuristic import defense_heuristic
+from iso_mj.worlds.scripted import random_policy
 from iso_mj.intent.dataset import collect_dataset
 from iso_mj.intent.dtw import DEFENSE_INTENTS, DefenseClusterLabeller, DefenseParams, name_windows, sliding_windows
 from iso_mj.intent.quality import defense_dataset_features

@@ -1,6 +1,9 @@
-"""PettingZoo ParallelEnvs over the MuJoCo worlds, one file per world."""
+"""The ParallelEnv base that every world shares, and wrappers over any world.
+
+The worlds themselves and `make_env` are in `iso_mj.worlds` (one folder per world, one
+registry); this package knows nothing of them.
+"""
 
 from iso_mj.envs.base import MujocoParallelEnv, StepOutcome
-from iso_mj.envs.registry import WORLDS, make_env
 
-__all__ = ["MujocoParallelEnv", "StepOutcome", "WORLDS", "make_env"]
+__all__ = ["MujocoParallelEnv", "StepOutcome"]

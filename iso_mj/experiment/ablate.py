@@ -55,7 +55,7 @@ def _train_one(job: dict) -> dict:
     """One (variant, seed) run; a process of its own when jobs > 1 (so top-level and plain-data in/out)."""
     import torch
 
-    from iso_mj.envs import make_env
+    from iso_mj.worlds import make_env
     from iso_mj.experiment.runner import train
 
     torch.set_num_threads(1)

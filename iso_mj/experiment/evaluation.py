@@ -8,7 +8,7 @@ from typing import Any, Callable
 import numpy as np
 
 from iso_mj.envs.base import MujocoParallelEnv
-from iso_mj.envs.heuristics import Policy
+from iso_mj.worlds.scripted import Policy
 from iso_mj.experiment.metrics import average_cumulative_reward, task_success_rate
 from iso_mj.rollout import BatchPolicy, Subscriber, seed_episode
 from iso_mj.rollout import run_episodes as _run
@@ -136,7 +136,7 @@ def noise_sweep(
     the worlds, so they do."""
     import torch
 
-    from iso_mj.envs import make_env
+    from iso_mj.worlds import make_env
     from iso_mj.envs.wrappers import DiscretiseActions, ObservationNoise
     from iso_mj.experiment.checkpoints import EnvSpec, check_fits, load_checkpoint, policy_from_payload
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from iso_mj.envs.base import MujocoParallelEnv
-from iso_mj.envs.heuristics import Policy, heuristic_for, random_policy
+from iso_mj.worlds.scripted import Policy, heuristic_for, random_policy
 from iso_mj.rollout import BatchPolicy
 
 POLICY_HELP = ("heuristic | random | noisy[:EPS] (heuristic, each action random with prob. EPS, default 0.3) | "

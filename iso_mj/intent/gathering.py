@@ -118,7 +118,7 @@ class NavigationMix:
     """
 
     def __init__(self, params: NavigationMixParams = NavigationMixParams()):
-        from iso_mj.envs.navigation import MOVES
+        from iso_mj.worlds.navigation.task import MOVES
 
         self.params = params
         self.moves = MOVES
@@ -329,7 +329,7 @@ class CheckpointMix(BatchPolicy):
     generator seeded with `seed`, in the order the episodes start."""
 
     def __init__(self, world: str, mix: Any, inner, env, seed: int = 0):
-        from iso_mj.envs.navigation import ObservationLayout
+        from iso_mj.worlds.navigation.task import ObservationLayout
 
         if world != "navigation":
             raise ValueError(f"mix over a checkpoint: no observation-level mix for world {world!r} (navigation only)")
@@ -371,7 +371,7 @@ MIX_WORLDS = ("navigation", "defense")
 def mix_policy(env, checkpoint: str | None = None):
     """The mix of `env`'s world over its heuristic, or (with `checkpoint`, a run
     checkpoint's path) over that trained policy."""
-    from iso_mj.envs.heuristics import heuristic_for
+    from iso_mj.worlds.scripted import heuristic_for
 
     world = env.world_name
     if world not in MIX_WORLDS:

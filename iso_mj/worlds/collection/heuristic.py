@@ -1,138 +1,13 @@
-"""Scripted policies: a reference for the demo, the tests and the intention labels.
-
-Each takes the env (it may read the world's true state, as a scripted expert does) and
-returns an action dict for the agents in play. `random_policy` samples the action spaces.
-"""
+"""The scripted collection policy: claim, grip, tow home (heavy resources in pairs)."""
 
 from __future__ import annotations
 
 import weakref
-from typing import Callable
 
 import numpy as np
 
 from iso_mj.envs.base import MujocoParallelEnv
-
-Policy = Callable[[MujocoParallelEnv], dict]
-
-
-def random_policy(env: MujocoParallelEnv) -> dict:
-    """Uniform samples from each agent's (seeded) action space."""
-    return {agent: env.action_space(agent).sample() for agent in env.agents}
-
-
-def _steer(
-    positions: np.ndarray,
-    goals: np.ndarray,
-    others: np.ndarray,
-    obstacles: np.ndarray,
-    obstacle_radii: np.ndarray,
-    *,
-    robot_radius: float,
-    influence: float,
-) -> np.ndarray:
-    """Desired directions (n, 2): attraction to the goal plus repulsion from nearby bodies.
-
-    The repulsion has a tangential part (always turning the same way) so that two robots
-    meeting head-on slide past each other instead of stopping face to face.
-    """
-    to_goal = goals - positions
-    distance = np.linalg.norm(to_goal, axis=1, keepdims=True)
-    desired = to_goal / np.maximum(distance, 1e-6)
-
-    def push(away: np.ndarray, gap: np.ndarray) -> np.ndarray:
-        # away: (n, k, 2) from the body to the robot; gap: (n, k) free distance between surfaces.
-        strength = np.clip((influence - gap) / influence, 0.0, None) ** 2
-        unit = away / np.maximum(np.linalg.norm(away, axis=2, keepdims=True), 1e-6)
-        tangent = np.stack([-unit[..., 1], unit[..., 0]], axis=2)
-        return ((2.0 * unit + 1.0 * tangent) * strength[..., None]).sum(axis=1)
-
-    if len(others):
-        away = positions[:, None, :] - others[None, :, :]
-        gap = np.linalg.norm(away, axis=2) - 2 * robot_radius
-        gap[np.isclose(np.linalg.norm(away, axis=2), 0.0)] = np.inf  # itself
-        desired = desired + push(away, gap)
-    if len(obstacles):
-        away = positions[:, None, :] - obstacles[None, :, :]
-        gap = np.linalg.norm(away, axis=2) - obstacle_radii[None, :] - robot_radius
-        desired = desired + push(away, gap)
-    return desired
-
-
-def navigation_heuristic(env: MujocoParallelEnv) -> dict:
-    """Goal seeking with collision avoidance for navigation_v0.
-
-    The desired direction (goal attraction + repulsion with a tangential bias) is mapped
-    to the discrete move whose direction best matches it.
-    """
-    from iso_mj.envs.navigation import MOVES, ROBOT_RADIUS
-
-    live = env.live
-    desired = _steer(
-        env.positions,
-        env.goals,
-        env.positions,
-        env.obstacle_positions,
-        env.obstacle_radii,
-        robot_radius=ROBOT_RADIUS,
-        influence=1.0,
-    )
-    scores = desired @ MOVES[1:].T  # (n, 4) alignment with +x, -x, +y, -y
-    actions = 1 + np.argmax(scores, axis=1)
-    return {agent: int(actions[i]) for i, agent in enumerate(env.possible_agents) if live[i]}
-
-
-# --------------------------------------------------------------------------- defense
-
-
-def defense_heuristic(env: MujocoParallelEnv, lead_cap: float = 1.5, gain: float = 2.0) -> dict:
-    """Assignment pursuit with a base guard for defense_v0.
-
-    Each active intruder gets one defender by a minimum-cost assignment (scipy's
-    linear_sum_assignment) on the distance to its led position: the intruder's position
-    plus its velocity times the defender's time to reach it (capped at `lead_cap` s). With
-    fewer defenders than intruders, the intruders nearest the base are covered first.
-    Pursuers aim at the led position; spare defenders hold evenly spaced posts on a ring
-    around the base (matched to posts by assignment too), slowing down as they arrive.
-    The force command tracks the desired velocity: v_des / v_max + gain (v_des - v) / v_max,
-    scaled into the unit disc.
-    """
-    from scipy.optimize import linear_sum_assignment
-
-    cfg = env.config
-    vmax = cfg.max_speed
-    positions, velocities = env.positions, env.velocities
-    n = len(positions)
-    targets = np.empty((n, 2))
-    pursuing = np.zeros(n, dtype=bool)
-    active = np.flatnonzero(env.active)
-    if len(active):
-        threat = np.linalg.norm(env.intruder_positions[active], axis=1)
-        active = active[np.argsort(threat)[:n]]  # the most urgent first when short of defenders
-        q, qv = env.intruder_positions[active], env.intruder_velocities[active]
-        reach = np.linalg.norm(q[None] - positions[:, None], axis=2) / vmax  # (n, a) seconds
-        aim = q[None] + qv[None] * np.minimum(reach, lead_cap)[..., None]
-        rows, cols = linear_sum_assignment(np.linalg.norm(aim - positions[:, None], axis=2))
-        targets[rows] = aim[rows, cols]
-        pursuing[rows] = True
-    spare = np.flatnonzero(~pursuing)
-    if len(spare):
-        radius = min(max(cfg.base_radius + 1.5, 3.0), cfg.ring_radius)
-        angles = 2.0 * np.pi * np.arange(len(spare)) / len(spare)
-        posts = radius * np.stack([np.cos(angles), np.sin(angles)], axis=1)
-        rows, cols = linear_sum_assignment(np.linalg.norm(posts[None] - positions[spare, None], axis=2))
-        targets[spare[rows]] = posts[cols]
-    to_target = targets - positions
-    distance = np.linalg.norm(to_target, axis=1, keepdims=True)
-    speed = np.where(pursuing[:, None], vmax, vmax * np.minimum(distance, 1.0))  # posts: slow down within 1 m
-    desired = to_target / np.maximum(distance, 1e-9) * speed
-    command = (desired + gain * (desired - velocities)) / vmax
-    command /= np.maximum(np.linalg.norm(command, axis=1, keepdims=True), 1.0)
-    live = env.live
-    return {agent: command[i].astype(np.float32) for i, agent in enumerate(env.possible_agents) if live[i]}
-
-
-# --------------------------------------------------------------------------- collection
+from iso_mj.worlds.collection.task import BACKWARD, FORWARD, GRIP, LEFT, PAD_REACH, RELEASE, RIGHT, ROBOT_RADIUS, STOP
 
 
 class _CollectionPlan:
@@ -203,8 +78,6 @@ def _avoiding(env, plan: _CollectionPlan, targets: np.ndarray, ignore_claim: np.
     """Directions (n, 2) to `targets` bent away from other robots and resources. A robot
     ignores its pair partner, and the resource it carries or (where `ignore_claim`) claims.
     Robots that carry nothing also keep clear of carrying robots (right of way)."""
-    from iso_mj.envs.collection import ROBOT_RADIUS
-
     pos, res = env.positions, env.resource_positions
     to_target = targets - pos
     desired = to_target / np.maximum(np.hypot(to_target[:, 0:1], to_target[:, 1:2]), 1e-6)
@@ -245,8 +118,6 @@ def collection_heuristic(env: MujocoParallelEnv) -> dict:
     Travel bends away from robots and resources, and robots that carry nothing give
     carrying ones a wide berth; a robot that drives without getting anywhere backs off.
     """
-    from iso_mj.envs.collection import BACKWARD, FORWARD, GRIP, LEFT, PAD_REACH, RELEASE, RIGHT, STOP
-
     n = env.n_agents
     plan = _collection_plans.get(env)
     if plan is None or env.step_count == 0:
@@ -365,8 +236,6 @@ def _unstick(env, plan: _CollectionPlan, actions: np.ndarray) -> None:
     from where it was `patience` steps ago, or turning in place (two robots side by side
     can jam each other's turn) that has not turned 0.2 rad in 20 steps, backs off the
     other way and turns a little."""
-    from iso_mj.envs.collection import BACKWARD, FORWARD, LEFT, RIGHT
-
     grip = env.grip
     in_pair = (grip >= 0) & env.heavy[np.maximum(grip, 0)]
     driving = ((actions == FORWARD) | (actions == BACKWARD)) & ~in_pair
@@ -391,17 +260,3 @@ def _unstick(env, plan: _CollectionPlan, actions: np.ndarray) -> None:
     turn = np.where(np.arange(len(actions)) % 2 == 0, LEFT, RIGHT)
     actions[escaping] = np.where(plan.escape[escaping] > 4, back[escaping], turn[escaping])
     plan.escape[escaping] -= 1
-
-
-HEURISTICS: dict[str, Policy] = {
-    "navigation": navigation_heuristic,
-    "collection": collection_heuristic,
-    "defense": defense_heuristic,
-}
-
-
-def heuristic_for(world: str) -> Policy:
-    """The scripted policy of a world, by its name."""
-    if world not in HEURISTICS:
-        raise ValueError(f"no heuristic policy for world {world!r}; available: {', '.join(sorted(HEURISTICS))}")
-    return HEURISTICS[world]

@@ -1,0 +1,7 @@
+"""The worlds, one folder each (physics, task, heuristic, labels), and the one registry
+that names them: `make_env(name)`, `WORLDS[name]` (a WorldSpec), `register(spec)`."""
+
+from iso_mj.worlds.registry import WORLDS, make_env, presets, register, spec, unregister
+from iso_mj.worlds.spec import LabelBinding, WorldSpec
+
+__all__ = ["WORLDS", "LabelBinding", "WorldSpec", "make_env", "presets", "register", "spec", "unregister"]

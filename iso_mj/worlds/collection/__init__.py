@@ -1,0 +1,13 @@
+"""collection: wheeled robots grip resources and bring them to a depot (see task.py)."""
+
+from iso_mj.config import CollectionConfig
+from iso_mj.worlds.collection.heuristic import collection_heuristic
+from iso_mj.worlds.collection.task import CollectionEnv
+from iso_mj.worlds.spec import WorldSpec
+
+SPEC = WorldSpec(
+    name="collection",
+    env_class=CollectionEnv,
+    config_class=CollectionConfig,
+    heuristic=collection_heuristic,
+)

@@ -1,0 +1,13 @@
+"""defense: point-mass defenders intercept scripted intruders (see task.py)."""
+
+from iso_mj.config import DefenseConfig
+from iso_mj.worlds.defense.heuristic import defense_heuristic
+from iso_mj.worlds.defense.task import DefenseEnv
+from iso_mj.worlds.spec import WorldSpec
+
+SPEC = WorldSpec(
+    name="defense",
+    env_class=DefenseEnv,
+    config_class=DefenseConfig,
+    heuristic=defense_heuristic,
+)

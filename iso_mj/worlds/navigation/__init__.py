@@ -1,0 +1,13 @@
+"""navigation: point-mass robots reach their own targets among obstacles (see task.py)."""
+
+from iso_mj.config import NavigationConfig
+from iso_mj.worlds.navigation.heuristic import navigation_heuristic
+from iso_mj.worlds.navigation.task import NavigationEnv
+from iso_mj.worlds.spec import WorldSpec
+
+SPEC = WorldSpec(
+    name="navigation",
+    env_class=NavigationEnv,
+    config_class=NavigationConfig,
+    heuristic=navigation_heuristic,
+)
