@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from iso_mj.atomic import atomic_write
+from iso_mj.experiment.spec import env_spec
 from iso_mj.learners.base import EnvSpec, Learner, make_learner
 from iso_mj.rollout import LearnerPolicy
 from iso_mj.safe_load import safe_torch_load
@@ -152,8 +153,6 @@ class CheckpointPolicy(LearnerPolicy):
 
 def check_fits(spec: EnvSpec, env, path) -> None:
     """CheckpointError unless `env` has the agents, observations and actions `spec` was trained on."""
-    from iso_mj.experiment.runner import env_spec  # the runner owns how an env maps to a spec
-
     got = env_spec(env)
     if (got.n_agents, got.obs_dim, str(got.action_space)) != (spec.n_agents, spec.obs_dim, str(spec.action_space)):
         raise CheckpointError(

@@ -14,11 +14,14 @@ from typing import Sequence
 
 import numpy as np
 
+from iso_mj.rollout import IntentAccuracy  # defined where the rollout scores a policy; re-exported here
+
 __all__ = [
     "IntentAccuracy",
     "average_cumulative_reward",
     "convergence_speed",
     "cooperation_efficiency",
+    "cooperation_efficiency_of_run",
     "independent_result_path",
     "load_independent_return",
     "task_success_rate",
@@ -70,6 +73,18 @@ def cooperation_efficiency(r_coop: float | None, r_indep: float | None) -> float
     return (r_coop - r_indep) / abs(r_indep)
 
 
+def cooperation_efficiency_of_run(acr: float | None, world: str | None, n_agents: int,
+                                  root: str | os.PathLike | None = None) -> tuple[float | None, str | None]:
+    """(CE of a run's ACR against the stored independent-learner result for (world, n), and
+    None), or (None, a note saying why CE is unavailable)."""
+    ce = cooperation_efficiency(acr, load_independent_return(world, n_agents, root))
+    if ce is not None:
+        return ce, None
+    if not world:
+        return None, "unavailable: no world name for an independent-learner result"
+    return None, f"unavailable: no independent-learner result at {independent_result_path(world, n_agents, root)}"
+
+
 def convergence_speed(episodes: Sequence[int], values: Sequence[float | None], fraction: float = 0.9) -> int | None:
     """CS: training episodes completed at the first evaluation whose value reaches
     ``fraction`` of the final one (the runner passes the TSR curve).  None with no curve or a
@@ -79,22 +94,3 @@ def convergence_speed(episodes: Sequence[int], values: Sequence[float | None], f
         return None
     target = fraction * pairs[-1][1]
     return int(next(e for e, v in pairs if v >= target))
-
-
-class IntentAccuracy:
-    """Running accuracy of argmax p_i against the env's labels, over real agents with a label."""
-
-    def __init__(self) -> None:
-        self.correct = 0
-        self.total = 0
-
-    def update(self, probs: np.ndarray | None, labels: np.ndarray, masks: np.ndarray) -> None:
-        if probs is None:
-            return
-        keep = masks & (labels >= 0)
-        self.correct += int((probs.argmax(-1) == labels)[keep].sum())
-        self.total += int(keep.sum())
-
-    @property
-    def value(self) -> float | None:
-        return self.correct / self.total if self.total else None

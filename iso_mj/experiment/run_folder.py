@@ -3,7 +3,6 @@
     folder = RunFolder.open(out, resume=False, force=False)   # lock, check, clean
     folder.write_json("config.json", cfg)
     folder.append_jsonl("metrics.jsonl", record)              # atomic: whole file or not at all
-    check_resume(saved_cfg, current_cfg, where)               # RunFolderError naming the field
     folder.release()                                          # also released when the process dies
 
 The rules, each for a way a run used to lose data:
@@ -21,10 +20,8 @@ The rules, each for a way a run used to lose data:
 - No temporary left behind. A kill during a checkpoint write leaves ``.checkpoint.pt.*.tmp``;
   ``open`` removes every such stale temporary of ``atomic_write`` in the folder (safe: it
   holds the lock, so no writer of this run is alive).
-- Resume into the same run only. ``check_resume`` compares the env (its id and full
-  config), the learner and its config, the run settings that shape the result and the
-  versions (iso-mj, the checkpoint format, MuJoCo, torch, numpy), and names the first field
-  that differs.
+- Resume into the same run only: ``iso_mj.experiment.resume.check_resume`` (it raises this
+  module's RunFolderError naming the first field that differs).
 """
 
 from __future__ import annotations
@@ -38,81 +35,15 @@ from typing import Any
 
 from iso_mj.atomic import atomic_write, remove_stale_temporaries
 
-__all__ = ["RUN_FILES", "RunFolder", "RunFolderError", "check_resume", "env_fingerprint", "versions"]
+__all__ = ["RUN_FILES", "RunFolder", "RunFolderError"]
 
 RUN_FILES = ("checkpoint.pt", "metrics.jsonl", "summary.json")  # what makes a folder "a run"
 LOCK_NAME = ".lock"
-# The run settings a resumed run must share with the run it continues (the others, such as
-# `steps`, may change: resuming with more steps is how a run is extended).
-RESUME_RUN_KEYS = ("seed", "num_envs", "eval_every", "eval_episodes", "max_episode_steps")
 
 
 class RunFolderError(ValueError):
     """The run folder cannot be used as asked (in use, holds another run, not writable, or
     a resume that does not match the run it would continue); the message says what to do."""
-
-
-def versions() -> dict[str, str]:
-    """The versions a run's results depend on."""
-    import mujoco
-    import numpy
-    import torch
-
-    import iso_mj
-    from iso_mj.experiment.checkpoints import VERSION
-
-    found = {"iso_mj": iso_mj.__version__, "checkpoint_format": VERSION, "mujoco": mujoco.__version__,
-             "torch": torch.__version__, "numpy": numpy.__version__}
-    return {k: str(v) for k, v in found.items()}  # plain str (torch's is a str subclass YAML cannot dump)
-
-
-def env_fingerprint(env: Any) -> dict[str, Any]:
-    """The env's id (``navigation_v0``) and full config as JSON values, looked up through wrappers."""
-    inner = env
-    for _ in range(8):  # wrappers keep the env they wrap in `.env`
-        if getattr(inner, "config", None) is not None or getattr(inner, "env", None) is None:
-            break
-        inner = inner.env
-    config = getattr(inner, "config", None)
-    dump = config.model_dump(mode="json") if hasattr(config, "model_dump") else None
-    return {"name": str(getattr(inner, "name", type(inner).__name__)), "config": dump}
-
-
-def _differences(saved: Any, current: Any, prefix: str) -> list[str]:
-    """Dotted names of the leaves that differ (a missing key differs too), in order."""
-    if isinstance(saved, dict) and isinstance(current, dict):
-        out = []
-        for key in list(saved) + [k for k in current if k not in saved]:
-            out += _differences(saved.get(key, "<missing>"), current.get(key, "<missing>"), f"{prefix}.{key}")
-        return out
-    return [] if saved == current else [prefix]
-
-
-def _leaf(tree: Any, dotted: str) -> Any:
-    for part in dotted.split(".")[1:]:
-        tree = tree.get(part, "<missing>") if isinstance(tree, dict) else "<missing>"
-    return tree
-
-
-def check_resume(saved: dict, current: dict, where: str | os.PathLike) -> None:
-    """RunFolderError naming the first field in which the checkpoint's resolved config `saved`
-    and this run's `current` differ: env, learner, learner_config, spec, versions, and the
-    run settings in RESUME_RUN_KEYS."""
-    parts = [("env", saved.get("env"), current.get("env")), ("versions", saved.get("versions"), current.get("versions")),
-             ("learner", saved.get("learner"), current.get("learner")),
-             ("learner_config", saved.get("learner_config"), current.get("learner_config")),
-             ("spec", saved.get("spec"), current.get("spec"))]
-    run_saved, run_now = saved.get("run") or {}, current.get("run") or {}
-    parts.append(("run", {k: run_saved.get(k) for k in RESUME_RUN_KEYS}, {k: run_now.get(k) for k in RESUME_RUN_KEYS}))
-    for name, theirs, mine in parts:
-        diff = _differences({name: theirs}, {name: mine}, "")
-        if diff:
-            field = diff[0].lstrip(".")
-            was, now = _leaf({name: theirs}, "." + field), _leaf({name: mine}, "." + field)
-            raise RunFolderError(
-                f"cannot resume {where}: {field} was {was!r} in that run, now {now!r}; resume with the same "
-                "settings (and versions), or start a new run in another --out"
-            )
 
 
 class RunFolder:
@@ -162,7 +93,7 @@ class RunFolder:
         # An empty metrics.jsonl (a run killed before its first evaluation) holds nothing to lose.
         present = [name for name in RUN_FILES if (self.path / name).exists() and (self.path / name).stat().st_size]
         if resume:
-            return  # the checkpoint's own checks (load_checkpoint, check_resume) come next
+            return  # the checkpoint's own checks (resume.load_for_resume) come next
         if present and not force:
             raise RunFolderError(
                 f"run folder {self.path} already holds a run ({', '.join(present)}); pass --resume to continue it, "

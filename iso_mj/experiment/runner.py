@@ -25,40 +25,42 @@ A world whose physics fails (``iso_mj.sim.PhysicsError``) ends its episode, is c
 ``physics_errors``, and its step reaches the learner with every robot masked out (no
 learner learns from a step that did not happen).
 
-Events go to subscribers (``Callback``): on_start, on_train_step, on_episode, on_eval,
-on_end.  ``RichProgress`` is the progress bar.  An env step counts one step of one world.
+The runner does the loop only.  Events go to subscribers (``loggers.Callback``): on_start,
+on_train_step, on_episode, on_metrics, on_eval, on_end; the run folder's files
+(config.json/yaml, metrics.jsonl, summary.json) come from ``loggers.run_folder_loggers``,
+subscribed ahead of the caller's callbacks, and ``loggers.RichProgress`` is the progress
+bar.  The runner writes only the checkpoint; ``resume.load_for_resume`` checks that a
+checkpoint continues this run, ``spec.env_spec`` maps an env to the learner's EnvSpec.  An
+env step counts one step of one world.
 """
 
 from __future__ import annotations
 
-import json
-import math
 import os
 import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-import gymnasium
 import numpy as np
 import torch
-import yaml
 from pydantic import Field
 
-from iso_mj.config import ConfigError, _Strict
-from iso_mj.experiment.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
-from iso_mj.experiment.run_folder import RunFolder, check_resume, env_fingerprint, versions
+from iso_mj.config import _Strict
+from iso_mj.experiment.checkpoints import save_checkpoint
+from iso_mj.experiment.loggers import Callback, RichProgress, run_folder_loggers
 from iso_mj.experiment.metrics import (
-    IntentAccuracy,
     average_cumulative_reward,
     convergence_speed,
-    cooperation_efficiency,
-    independent_result_path,
-    load_independent_return,
+    cooperation_efficiency_of_run,
     task_success_rate,
 )
-from iso_mj.learners.base import EnvSpec, Learner, NonFiniteLossError, Transition, learner_config, make_learner
+from iso_mj.experiment.resume import env_fingerprint, load_for_resume, versions
+from iso_mj.experiment.run_folder import RunFolder
+from iso_mj.experiment.spec import env_spec
+from iso_mj.learners.base import Learner, NonFiniteLossError, Transition, learner_config, make_learner
 from iso_mj.rollout import IntentScore, Layout, LearnerPolicy, Rollout, WorldSeeds, run_episodes
 
+# Callback, RichProgress and env_spec live in loggers.py and spec.py; re-exported for callers.
 __all__ = ["Callback", "RichProgress", "RunConfig", "RunError", "Runner", "env_spec", "train"]
 
 EnvFactory = Callable[[int], Any]  # index -> pettingzoo.ParallelEnv
@@ -87,31 +89,6 @@ class RunConfig(_Strict):
         "torch.set_num_threads for the run (process-wide). 1 by default: small nets on a busy CPU are "
         "much faster single-threaded (measured: 7 ms vs 390 ms per tiny update on 2 loaded cores)."))
     max_episode_steps: int | None = Field(None, ge=1, description="Cut episodes after this many steps (None: the env's own limit).")
-
-
-def env_spec(env, layout: Layout | None = None) -> EnvSpec:
-    """The EnvSpec of a ParallelEnv (all agents must share one observation and action space)."""
-    agents = list(env.possible_agents)
-    if not agents:
-        raise ConfigError("env has no possible_agents")
-    act, ob = env.action_space(agents[0]), env.observation_space(agents[0])
-    for a in agents[1:]:
-        if env.action_space(a) != act or env.observation_space(a).shape != ob.shape:
-            raise ConfigError(f"agents must share one action and observation space; {a!r} differs from {agents[0]!r}")
-    if not isinstance(act, (gymnasium.spaces.Discrete, gymnasium.spaces.Box)):
-        raise ConfigError(f"unsupported action space {act}: the runner handles Discrete and Box")
-    layout = layout or Layout.of(env)
-    return EnvSpec(len(agents), layout.obs_dim, layout.state_dim, act, len(layout.intents), layout.intents)
-
-
-class Callback:
-    """A subscriber to the runner's events; override what you need."""
-
-    def on_start(self, info: dict) -> None: ...
-    def on_train_step(self, info: dict) -> None: ...
-    def on_episode(self, record: dict) -> None: ...
-    def on_eval(self, record: dict) -> None: ...
-    def on_end(self, summary: dict) -> None: ...
 
 
 class Runner:
@@ -160,14 +137,15 @@ class Runner:
         self.last_metrics: dict[str, float] = {}
         self.recent_returns: list[float] = []
         self.resume, self.force = resume, force  # force: replace a run already in `out`
-        self.env_info = env_fingerprint(probe)  # what a resume must match (run_folder.check_resume)
+        self.env_info = env_fingerprint(probe)  # what a resume must match (resume.check_resume)
         self.folder: RunFolder | None = None  # the locked run folder while run() runs
+        self.subscribers: list[Callback] = list(self.callbacks)  # run(): the folder's loggers first
         self.checkpoint_path = self.out / "checkpoint.pt" if self.out is not None else None
 
     # ------------------------------------------------------------------ bookkeeping
 
     def _emit(self, event: str, payload: dict) -> None:
-        for cb in self.callbacks:
+        for cb in self.subscribers:
             getattr(cb, event)(payload)
 
     def resolved_config(self) -> dict:
@@ -196,18 +174,13 @@ class Runner:
         save_checkpoint(self.checkpoint_path, self._payload())
 
     def _restore(self) -> None:
-        if self.checkpoint_path is None:
-            raise CheckpointError("--resume needs an output folder")
-        payload = load_checkpoint(self.checkpoint_path)
-        check_resume(payload.get("resolved_config", {}), self.resolved_config(), self.checkpoint_path)
+        payload = load_for_resume(self.checkpoint_path, self.resolved_config())
         self.learner.load_state_dict(payload["learner_state"])
         torch.set_rng_state(payload["torch_rng"])
         for r, st in zip(self.seed_rngs, payload["seed_rngs"]):
             r.bit_generator.state = st
         self.counters = dict(payload["runner"])
         self.recent_returns = list(payload.get("recent_returns", []))
-        # metrics.jsonl: keep the lines of the evaluations the checkpoint knows of
-        self.folder.write_jsonl("metrics.jsonl", self.folder.read_jsonl("metrics.jsonl")[: self.counters["evals"]])
 
     # ------------------------------------------------------------------ stepping
 
@@ -283,8 +256,7 @@ class Runner:
         c["curve_episodes"].append(c["episodes"])
         c["curve_tsr"].append(ev["tsr"])
         c["last_eval"], c["last_eval_step"] = ev, c["env_steps"]
-        if self.out is not None:
-            self.folder.append_jsonl("metrics.jsonl", _jsonable(record))
+        self._emit("on_metrics", record)  # before the checkpoint: loggers.py says why
         self._checkpoint()
         self._reset_all()  # episodes restart at every checkpoint: exact resume (module docstring)
         self._emit("on_eval", record)
@@ -294,6 +266,7 @@ class Runner:
     def run(self) -> dict:
         """Train; with `out`, hold its lock throughout (run_folder.RunFolder: one owner, no silent overwrite)."""
         self.folder = None if self.out is None else RunFolder.open(self.out, resume=self.resume, force=self.force)
+        self.subscribers = (run_folder_loggers(self.folder) if self.folder is not None else []) + self.callbacks
         try:
             return self._run()
         finally:
@@ -303,17 +276,11 @@ class Runner:
     def _run(self) -> dict:
         if self.resume:
             self._restore()
-        else:
-            if self.out is not None:
-                self.folder.write_jsonl("metrics.jsonl", [])
-        if self.out is not None:
-            cfg = self.resolved_config()
-            self.folder.write_json("config.json", cfg)
-            self.folder.write_text("config.yaml", yaml.safe_dump(cfg, sort_keys=False))
         self._reset_all()
         rc = self.run_cfg
         self._emit("on_start", {"total_steps": rc.steps, "env_steps": self.counters["env_steps"],
-                                "num_envs": rc.num_envs, "spec": self.spec})
+                                "evals": self.counters["evals"], "resumed": self.resume,
+                                "num_envs": rc.num_envs, "spec": self.spec, "config": self.resolved_config()})
         next_eval = (self.counters["env_steps"] // rc.eval_every + 1) * rc.eval_every
         try:
             while self.counters["env_steps"] < rc.steps:
@@ -335,9 +302,7 @@ class Runner:
         finally:
             self.close()
         summary = self.summary()
-        if self.out is not None:
-            self.folder.write_json("summary.json", _jsonable(summary))
-        self._emit("on_end", summary)
+        self._emit("on_end", summary)  # loggers.SummaryJson writes summary.json
         return summary
 
     def close(self) -> None:
@@ -349,8 +314,7 @@ class Runner:
         c = self.counters
         ev = c["last_eval"] or {}
         world, n = self.meta.get("world"), self.meta.get("n_agents", self.spec.n_agents)
-        r_indep = load_independent_return(world, n, self.meta.get("results_root"))
-        ce = cooperation_efficiency(ev.get("acr"), r_indep)
+        ce, ce_note = cooperation_efficiency_of_run(ev.get("acr"), world, n, self.meta.get("results_root"))
         out = {
             "tsr": ev.get("tsr"),
             "acr": ev.get("acr"),
@@ -367,10 +331,8 @@ class Runner:
             "physics_errors": c.get("physics_errors", 0),
             "learner": self.learner_name,
         }
-        if ce is None:
-            out["ce_note"] = ("unavailable: no independent-learner result at "
-                              f"{independent_result_path(world, n, self.meta.get('results_root'))}" if world
-                              else "unavailable: no world name for an independent-learner result")
+        if ce_note is not None:
+            out["ce_note"] = ce_note
         return out
 
 
@@ -380,61 +342,8 @@ def _validate_run(values: dict) -> RunConfig:
     return validate(RunConfig, values, "run")
 
 
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        return float(x) if math.isfinite(float(x)) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
-
-
 def train(env_factory: EnvFactory, learner: str, run: dict | RunConfig, learner_cfg: dict | None = None,
           out=None, callbacks: Sequence[Callback] = (), resume: bool = False, meta: dict | None = None,
           force: bool = False) -> dict:
     """Build a Runner and run it; returns the summary."""
     return Runner(env_factory, learner, run, learner_cfg, out, callbacks, resume, meta, force).run()
-
-
-class RichProgress(Callback):
-    """A rich progress bar: env steps, steps/s, recent training return, last eval TSR and
-    intention accuracy."""
-
-    def __init__(self, description: str = "train", console=None):
-        self.description, self.console = description, console
-        self.progress = None
-        self._tsr, self._acc = "-", "-"
-        self._last = 0.0
-
-    def on_start(self, info: dict) -> None:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-        self.progress = Progress(TextColumn(self.description), BarColumn(), MofNCompleteColumn(),
-                                 TextColumn("{task.fields[stats]}"), TimeElapsedColumn(),
-                                 console=self.console, transient=False)
-        self.progress.start()
-        self.task = self.progress.add_task("train", total=info["total_steps"], completed=info["env_steps"], stats="")
-
-    def on_train_step(self, info: dict) -> None:
-        now = time.monotonic()
-        if now - self._last < 0.25:
-            return
-        self._last = now
-        sps, ret = info.get("steps_per_s"), info.get("return")
-        stats = f"{sps:,.0f} steps/s" if sps else "- steps/s"
-        stats += f" | return {ret:.1f}" if ret is not None else " | return -"
-        stats += f" | TSR {self._tsr} | intent acc {self._acc}"
-        self.progress.update(self.task, completed=info["env_steps"], stats=stats)
-
-    def on_eval(self, record: dict) -> None:
-        tsr, acc = record.get("tsr"), record.get("intent_accuracy")
-        self._tsr = f"{tsr:.2f}" if tsr is not None else "n/a"
-        self._acc = f"{acc:.2f}" if acc is not None else "n/a"
-
-    def on_end(self, summary: dict) -> None:
-        if self.progress is not None:
-            self.progress.update(self.task, completed=summary["env_steps"])
-            self.progress.stop()

@@ -27,13 +27,14 @@ may read the env objects themselves (replays).  The thread pool is kept as
 """
 
 from iso_mj.rollout.engine import EpisodeList, Rollout, RolloutError, StepBatch, Subscriber, WorldSeeds
-from iso_mj.rollout.episodes import BatchPolicy, EpisodeStats, IntentScore, LearnerPolicy, is_batch_policy, run_episodes
+from iso_mj.rollout.episodes import BatchPolicy, EpisodeStats, IntentAccuracy, IntentScore, LearnerPolicy, is_batch_policy, run_episodes
 from iso_mj.rollout.packing import Layout, WorldSlot, seed_episode
 
 __all__ = [
     "BatchPolicy",
     "EpisodeList",
     "EpisodeStats",
+    "IntentAccuracy",
     "IntentScore",
     "Layout",
     "LearnerPolicy",

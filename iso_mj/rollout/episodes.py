@@ -17,7 +17,7 @@ import numpy as np
 
 from iso_mj.rollout.engine import EpisodeList, Rollout, Subscriber
 
-__all__ = ["BatchPolicy", "EpisodeStats", "IntentScore", "LearnerPolicy", "is_batch_policy", "run_episodes"]
+__all__ = ["BatchPolicy", "EpisodeStats", "IntentAccuracy", "IntentScore", "LearnerPolicy", "is_batch_policy", "run_episodes"]
 
 
 class BatchPolicy:
@@ -84,12 +84,30 @@ class EpisodeStats(Subscriber):
         return [self.records[e] for e in sorted(self.records)]
 
 
+class IntentAccuracy:
+    """Running accuracy of argmax p_i against the env's labels, over real agents with a label
+    (the paper's intention accuracy; ``iso_mj.experiment.metrics`` re-exports it)."""
+
+    def __init__(self) -> None:
+        self.correct = 0
+        self.total = 0
+
+    def update(self, probs: np.ndarray | None, labels: np.ndarray, masks: np.ndarray) -> None:
+        if probs is None:
+            return
+        keep = masks & (labels >= 0)
+        self.correct += int((probs.argmax(-1) == labels)[keep].sum())
+        self.total += int(keep.sum())
+
+    @property
+    def value(self) -> float | None:
+        return self.correct / self.total if self.total else None
+
+
 class IntentScore(Subscriber):
     """Intention accuracy of a batch policy's predictions against the env's labels."""
 
     def __init__(self, policy: Any):
-        from iso_mj.experiment.metrics import IntentAccuracy  # pure numpy
-
         self.policy, self.accuracy = policy, IntentAccuracy()
 
     def on_step(self, rollout, batch) -> None:

@@ -1,11 +1,15 @@
-"""Evaluation replays during training: a runner subscriber that records to Rerun files."""
+"""Evaluation replays during training: a runner subscriber that records to Rerun files.
+
+It lives in viz, not in experiment: viz subscribes to the runner's events and the runner
+never imports viz (tools/import_graph.py shows the direction)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any, Callable
 
-from iso_mj.experiment.runner import Callback
+from iso_mj.experiment.checkpoints import load_policy
+from iso_mj.experiment.loggers import Callback
 
 
 class EvalReplays(Callback):
@@ -22,7 +26,6 @@ class EvalReplays(Callback):
     def on_eval(self, record: dict) -> None:
         if record["eval"] % self.every:
             return
-        from iso_mj.experiment.checkpoints import load_policy
         from iso_mj.viz.rerun import ReplayRecorder, record_episodes  # the only rerun user
 
         self.folder.mkdir(parents=True, exist_ok=True)

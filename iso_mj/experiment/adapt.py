@@ -7,6 +7,9 @@
 The record goes into the run's ``meta`` (hence its config.json), so a reader sees that the
 learner acted through the wrapper.  A learner that supports the env's space as it is gets
 the env back untouched and an empty record.
+
+It sits in `experiment`, not in `learners`, because it wraps envs: learners know nothing of
+the worlds (see tools/import_graph.py).
 """
 
 from __future__ import annotations
