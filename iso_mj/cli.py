@@ -367,7 +367,7 @@ def train_command(
             learner_over.update(ABLATIONS[name])
         if heads is not None:
             learner_over["gain_heads"] = heads
-        from iso_mj.learners.adapt import adapt_env  # value-based learners on Box worlds: DiscretiseActions
+        from iso_mj.experiment.adapt import adapt_env  # value-based learners on Box worlds: DiscretiseActions
 
         _, adapted = adapt_env(algo, make_env(scenario, n_agents=agents, seed=seed, **env_over))  # fail early on a bad world config
         run_cfg = {"steps": steps, "seed": seed, "eval_every": eval_every, **run_over}
@@ -378,7 +378,7 @@ def train_command(
         callbacks = [RichProgress(f"{algo} {scenario} n={agents}", console=console)] if progress else []
         replays = None
         if record_every:
-            from iso_mj.experiment.replays import EvalReplays
+            from iso_mj.viz.replays import EvalReplays
 
             replays = EvalReplays(lambda: adapt_env(algo, make_env(scenario, n_agents=agents, seed=seed, **env_over))[0],
                                   out, record_every, seed)

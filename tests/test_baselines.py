@@ -18,7 +18,7 @@ from iso_mj.worlds import make_env
 from iso_mj.worlds.registry import WORLDS
 from iso_mj.envs.wrappers import DiscretiseActions
 from iso_mj.experiment.runner import Callback, train
-from iso_mj.learners.adapt import adapt_env, adapt_factory
+from iso_mj.experiment.adapt import adapt_env, adapt_factory
 from iso_mj.learners.base import LEARNERS, EnvSpec, Transition, make_learner
 from iso_mj.learners.coma import COMACritic, counterfactual_advantage
 from iso_mj.learners.offpolicy import EpisodeTracker, EpsilonSchedule, StepBuffer
