@@ -1,4 +1,5 @@
 import os
 
-os.environ.setdefault("MUJOCO_GL", "disable")
+# Rendering tests draw off-screen through EGL (MuJoCo picks its back end at import).
+os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("RERUN", "off")

@@ -12,7 +12,14 @@ composer tasks and MPE's scenarios:
 
 This base does everything else once for all worlds: action validation (a bad action
 raises before the world is touched), stepping with `mj_step(nstep=frame_skip)`,
-the agent list, truncation, and the PettingZoo dicts.
+the agent list, truncation, the PettingZoo dicts, and rendering.
+
+Rendering, as PettingZoo's envs: `metadata["render_modes"] == ["rgb_array"]` (and
+`render_fps`, one frame per env step), `Env(config, render_mode="rgb_array")` (or
+`make_env(..., render_mode="rgb_array")`), then `render()` returns an (H, W, 3) uint8
+frame of the arena seen from above (`iso_mj.sim.render`; needs `MUJOCO_GL=egl` or another
+OpenGL back end). With `render_mode=None`, `render()` warns and returns None. `close()`
+frees the renderer; it may be called any number of times.
 
 Physics that fails loudly (as dm_control's PhysicsError): a step whose state goes
 non-finite, that sets a MuJoCo warning (mjWARN_BADQACC, mjWARN_CONTACTFULL, ...) or that
@@ -33,7 +40,8 @@ import mujoco
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from iso_mj.config import WorldConfig
+from iso_mj.config import ConfigError, WorldConfig
+from iso_mj.sim.render import DEFAULT_SIZE, OverviewRenderer
 from iso_mj.sim.world import PhysicsError, World
 
 ConfigT = TypeVar("ConfigT", bound=WorldConfig)
@@ -56,10 +64,17 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
     world_name: ClassVar[str] = ""
     version: ClassVar[int] = 0
     intents: ClassVar[tuple[str, ...]] = ()
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": [], "is_parallelizable": True}
+    # render_fps is per instance (one frame per env step: 1 / (timestep x frame_skip)); this
+    # class value is that of the defaults (0.01 s x 10).
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10, "is_parallelizable": True}
 
-    def __init__(self, config: ConfigT):
+    def __init__(self, config: ConfigT, render_mode: str | None = None, render_size: tuple[int, int] = DEFAULT_SIZE):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigError(f"render_mode {render_mode!r} is not supported; allowed: None or one of "
+                              f"{self.metadata['render_modes']}")
         self.config = config
+        self.render_mode: str | None = render_mode
+        self.metadata = {**type(self).metadata, "render_fps": 1.0 / (config.timestep * config.frame_skip)}
         self.world: World = self._build_world()
         self.model: mujoco.MjModel = self.world.model
         self.data: mujoco.MjData = self.world.data
@@ -80,6 +95,8 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
         self.step_count = 0
         self.episode_stats: dict[str, float] = {}
         self.physics_error: PhysicsError | None = None  # what ended the episode, if physics failed
+        # Made now (so a bad render_size fails here), its GL context only on the first render().
+        self._renderer = OverviewRenderer(self.model, config.arena_size, render_size) if render_mode else None
 
     # ------------------------------------------------------------------ hooks
 
@@ -212,8 +229,21 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
             dict(zip(agents, infos)),
         )
 
+    def render(self) -> np.ndarray | None:
+        """The current state as an (H, W, 3) uint8 frame (render_mode "rgb_array"); with no
+        render_mode, a warning and None, as PettingZoo's envs do."""
+        if self._renderer is None:
+            gymnasium.logger.warn(
+                f"{self.name}: render() called without a render_mode; make the env with render_mode='rgb_array'"
+            )
+            return None
+        return self._renderer.render(self.data)
+
     def close(self) -> None:
+        """End the episode and free the renderer (idempotent; render() after it opens a new one)."""
         self.agents = []
+        if self._renderer is not None:
+            self._renderer.close()
 
     def _end_by_physics(self, error: PhysicsError) -> PhysicsError:
         """End the episode for everyone after a failed step; the located error to raise."""

@@ -80,13 +80,14 @@ def _config(world: str, config_cls: type[WorldConfig], overrides: dict[str, Any]
     return load_world_config(world, config_cls, overrides)
 
 
-def make_env(name: str, **overrides: Any) -> MujocoParallelEnv:
+def make_env(name: str, *, render_mode: str | None = None, **overrides: Any) -> MujocoParallelEnv:
     """The ParallelEnv of world `name` (unwrapped), its YAML defaults overridden by keywords.
 
     `make_env("navigation", n_agents=8, seed=0)`; an unknown world, an unknown key or a
     value out of range raises ConfigError (a ValueError) that names it and what is allowed.
     A preset `<world>-<name>` (`make_env("collection-easy")`) is `scenarios/<world>-<name>.yaml`
-    layered on the world's defaults, with the keywords on top.
+    layered on the world's defaults, with the keywords on top. `render_mode` ("rgb_array"
+    or None) is the env's, as PettingZoo's, not part of the world's config.
     """
     world, _, preset = name.partition("-")
     if preset and world in WORLDS:
@@ -94,9 +95,9 @@ def make_env(name: str, **overrides: Any) -> MujocoParallelEnv:
             known = ", ".join(presets(world)) or "none"
             raise ConfigError(f"unknown preset {name!r}; presets of {world}: {known}")
         s = WORLDS[world]
-        return s.env_class(_config(world, s.config_class, {**_preset_values(name), **overrides}))
+        return s.env_class(_config(world, s.config_class, {**_preset_values(name), **overrides}), render_mode=render_mode)
     s = spec(name)
     version = name.rpartition("_v")[2] if re.fullmatch(r".+_v\d+", name) else ""
     if version and int(version) != s.version:
         raise ConfigError(f"{name!r}: this release has {s.id} (results depend on the version)")
-    return s.env_class(_config(s.name, s.config_class, overrides))
+    return s.env_class(_config(s.name, s.config_class, overrides), render_mode=render_mode)
