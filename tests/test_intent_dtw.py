@@ -346,3 +346,48 @@ def test_save_is_atomic(tmp_path, monkeypatch, five_family_labeller):
     assert path.read_bytes() == before
     assert sorted(os.listdir(tmp_path)) == ["lab.npz"]
     DefenseClusterLabeller.load(path)
+
+
+def test_nearest_centroid_kernel_is_the_library_argmin_whatever_the_hints():
+    """predict's compiled search (hint first, LB_Kim and row abandoning) gives exactly the
+    argmin of dtaidistance's DTW distances, on the shipped labeller's 30 centroids."""
+    from iso_mj.resources import asset_path
+
+    lab = DefenseClusterLabeller.load(asset_path("labellers/defense_v0.npz"))
+    rng = np.random.default_rng(0)
+    # Windows near each centroid (where pruning bites) and far from all (where it cannot).
+    near = lab.centroids[rng.integers(len(lab.centroids), size=300)] + rng.normal(0, 0.3, (300, TW, 5)) * lab.std
+    far = lab.mean + rng.normal(0, 2.0, (200, TW, 5)) * lab.std
+    wins = np.concatenate([near, far])
+    scaled = (wins - lab.mean) / lab.std
+    expect = np.argmin(dtw_distances(scaled, lab.scaled_centroids(), backend="dtaidistance"), axis=1)
+    np.testing.assert_array_equal(lab.predict_cluster(wins), expect)
+    frames = np.ascontiguousarray(scaled.transpose(1, 0, 2))
+    for hints in (np.zeros(len(wins), np.int64), rng.integers(len(lab.centroids), size=len(wins))):
+        np.testing.assert_array_equal(lab.nearest_at(frames, np.array([TW - 1]), hints)[0], expect)
+
+
+def test_features_equal_a_plain_numpy_reading_of_the_rules():
+    rng = np.random.default_rng(1)
+    T, n, m = 50, 6, 3
+    pos, vel = rng.uniform(-8, 8, (T, n, 2)), rng.normal(0, 1, (T, n, 2))
+    ipos, ialive = rng.uniform(-8, 8, (T, m, 2)), rng.random((T, m)) < 0.7
+    dalive = rng.random((T, n)) < 0.9
+    p = DefenseParams()
+    got = defense_features(pos, vel, ipos, ialive, np.zeros(2), p, dalive)
+    for t in range(T):
+        d = np.where(ialive[t], np.linalg.norm(ipos[t][None] - pos[t][:, None], axis=-1), np.inf)
+        k = d.argmin(axis=1)
+        near = d[np.arange(n), k]
+        anyone = ialive[t].any()
+        u = (ipos[t][k] - pos[t]) / np.maximum(near, 1e-9)[:, None]
+        approach = np.where(anyone, (vel[t] * u).sum(-1), 0.0)
+        dist = np.where(anyone, near, p.no_intruder_distance)
+        np.testing.assert_allclose(got[t, :, 0], dist)
+        np.testing.assert_allclose(got[t, :, 1], approach, atol=1e-12)
+        np.testing.assert_allclose(got[t, :, 2], np.linalg.norm(pos[t], axis=-1))
+        np.testing.assert_allclose(got[t, :, 3], np.linalg.norm(vel[t], axis=-1))
+        for i in range(n):
+            lead = [j for j in range(n) if j != i and dalive[t, j] and k[j] == k[i] and dist[j] < dist[i]
+                    and approach[j] > p.approach_speed and np.linalg.norm(pos[t, i] - pos[t, j]) < p.support_radius]
+            assert got[t, i, 4] == float(anyone and bool(lead))

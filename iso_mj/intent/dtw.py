@@ -24,7 +24,10 @@ Pipeline:
    member with the least summed DTW distance to the others): an average of
    windows under DTW needs barycentre averaging, while the medoid is a real
    window, so the naming rules read physically consistent numbers.
-4. ``predict`` gives a new window the name of its nearest centroid by DTW.
+4. ``predict`` gives a new window the name of its nearest centroid by DTW: the argmin
+   of the same distances, found by a compiled search that skips centroids proven
+   farther than the best so far (``iso_mj.intent.kernels``), so the online labeller
+   costs tens of microseconds a step instead of a distance matrix through Python.
 
 Ward on DTW distances: scipy's Ward uses the Lance-Williams update, which is
 exact only for Euclidean distances. DTW is not Euclidean (not even a metric:
@@ -66,6 +69,7 @@ from scipy.spatial.distance import squareform
 
 from iso_mj.atomic import atomic_write
 from iso_mj.intent.checks import CheckResult, summarise_checks
+from iso_mj.intent.kernels import defense_features_kernel, nearest_centroids
 from iso_mj.intent.rules import NO_LABEL
 
 DEFENSE_INTENTS: tuple[str, ...] = ("Intercept", "Patrol", "Support", "Retreat", "Hold")
@@ -185,41 +189,31 @@ def defense_features(
 
     def_pos, def_vel: (*L, n, 2); int_pos: (*L, m, 2); int_alive: (*L, m);
     base: (2,); def_alive: (*L, n) or None. Returns (*L, n, 5).
+
+    For each defender: the distance to its nearest alive intruder (the first of equals;
+    ``no_intruder_distance`` when none is alive), its velocity along the unit vector to that
+    intruder (0 when none), its distance to the base, its speed, and the support flag (1 when
+    another alive defender on the same nearest intruder, closer to it and approaching it
+    faster than ``approach_speed``, is within ``support_radius``). One compiled loop
+    (``kernels.defense_features_kernel``) serves the batch and the online labeller alike.
     """
     p = params
-    def_alive = np.ones(def_pos.shape[:-1], bool) if def_alive is None else def_alive
-    to_int = int_pos[..., None, :, :] - def_pos[..., :, None, :]  # (*L, n, m, 2)
-    dist = np.linalg.norm(to_int, axis=-1)
-    dist = np.where(int_alive[..., None, :], dist, np.inf)
-    m = int_pos.shape[-2]
-    if m:
-        k = np.argmin(dist, axis=-1)  # nearest alive intruder
-        d = np.take_along_axis(dist, k[..., None], axis=-1)[..., 0]
-    else:
-        k = np.zeros(def_pos.shape[:-1], dtype=np.int64)
-        d = np.full(def_pos.shape[:-1], np.inf)
-    any_int = np.isfinite(d)
-    u = np.take_along_axis(to_int, k[..., None, None], axis=-2)[..., 0, :] if m else np.zeros_like(def_pos)
-    u = u / np.maximum(np.where(any_int, d, 1.0), _TINY)[..., None]
-    approach = np.where(any_int, np.einsum("...d,...d->...", def_vel, u), 0.0)
-    d = np.where(any_int, d, p.no_intruder_distance)
-
-    base_dist = np.linalg.norm(def_pos - base, axis=-1)
-    speed = np.linalg.norm(def_vel, axis=-1)
-
-    # Support: a teammate on the same intruder, closer to it, engaging it, nearby.
-    n = def_pos.shape[-2]
-    pair = np.linalg.norm(def_pos[..., :, None, :] - def_pos[..., None, :, :], axis=-1)
-    lead = (
-        (k[..., :, None] == k[..., None, :])
-        & (d[..., None, :] < d[..., :, None])
-        & (approach[..., None, :] > p.approach_speed)
-        & (pair < p.support_radius)
-        & def_alive[..., None, :]
-        & ~np.eye(n, dtype=bool)
+    def_pos = np.asarray(def_pos, dtype=np.float64)
+    lead, n = def_pos.shape[:-2], def_pos.shape[-2]
+    m = np.shape(int_pos)[-2]
+    flat = (int(np.prod(lead, dtype=np.int64)),)
+    pos = np.ascontiguousarray(def_pos).reshape(*flat, n, 2)
+    vel = np.ascontiguousarray(np.broadcast_to(np.asarray(def_vel, dtype=np.float64), def_pos.shape)).reshape(*flat, n, 2)
+    ipos = np.ascontiguousarray(np.broadcast_to(np.asarray(int_pos, dtype=np.float64), (*lead, m, 2))).reshape(*flat, m, 2)
+    ialive = np.ascontiguousarray(np.broadcast_to(np.asarray(int_alive, dtype=bool), (*lead, m))).reshape(*flat, m)
+    dalive = (np.ones((*flat, n), dtype=bool) if def_alive is None else
+              np.ascontiguousarray(np.broadcast_to(np.asarray(def_alive, dtype=bool), (*lead, n))).reshape(*flat, n))
+    out = np.empty((*flat, n, len(FEATURE_NAMES)))
+    defense_features_kernel(
+        pos, vel, ipos, ialive, dalive, np.asarray(base, dtype=np.float64).reshape(2),
+        p.approach_speed, p.support_radius, p.no_intruder_distance, _TINY, out,
     )
-    support = (lead.any(axis=-1) & any_int[...]).astype(float)
-    return np.stack([d, approach, base_dist, speed, support], axis=-1)
+    return out.reshape(*lead, n, len(FEATURE_NAMES))
 
 
 def trajectory_features(traj: DefenseTrajectory, params: DefenseParams = DefenseParams()) -> np.ndarray:
@@ -377,24 +371,54 @@ class DefenseClusterLabeller:
         return self
 
     def predict_cluster(self, windows: np.ndarray) -> np.ndarray:
-        """Nearest centroid by DTW of each window (N, Tw, 5) -> (N,) cluster index."""
+        """Nearest centroid by DTW of each window (N, Tw, 5) -> (N,) cluster index.
+
+        The argmin of ``dtw_distances(windows, centroids)`` (scaled), ties to the lower
+        index, computed without the full matrix (``kernels.nearest_centroids``)."""
         if not self.fitted:
             raise RuntimeError("DefenseClusterLabeller is not fitted")
         windows = self._check_windows(windows)
-        if len(windows) == 0:
-            return np.zeros(0, dtype=np.int64)
-        d = dtw_distances(self._scale(windows), self._scale(self.centroids), self.params.backend)
-        return np.argmin(d, axis=1).astype(np.int64)
+        frames = np.ascontiguousarray(self._scale(windows).transpose(1, 0, 2))  # (Tw, N, 5)
+        return self.nearest_at(frames, np.array([self.params.window - 1]), np.zeros(len(windows), np.int64))[0]
+
+    def nearest_at(self, frames: np.ndarray, ends: np.ndarray, hints: np.ndarray) -> np.ndarray:
+        """Nearest centroid of each robot's window of scaled frames (S, n, 5) ending at each
+        row of `ends` (E,) -> (E, n); `hints` (n,) the clusters to try first (any valid
+        index: the result does not depend on them, only the time it takes)."""
+        out = np.empty((len(ends), frames.shape[1]), dtype=np.int64)
+        nearest_centroids(frames, np.asarray(ends, dtype=np.int64), self.scaled_centroids(), hints, out)
+        return out
+
+    def scaled_centroids(self) -> np.ndarray:
+        """The centroids z-scored as windows are for DTW, (k, Tw, 5), computed once."""
+        key = (id(self.centroids), id(self.mean), id(self.std))
+        if getattr(self, "_scaled_key", None) != key:
+            self._scaled = np.ascontiguousarray(self._scale(self.centroids))
+            self._scaled_key = key
+        return self._scaled
 
     def predict(self, windows: np.ndarray) -> np.ndarray:
         """Intent of each window (N, Tw, 5) -> (N,) int64 indices into DEFENSE_INTENTS."""
         return self.names[self.predict_cluster(windows)]
 
     def label_features(self, features: np.ndarray, alive: np.ndarray | None = None) -> np.ndarray:
-        """Batch labels from per-step features (T, n, 5) -> (T, n) int64, NO_LABEL if dead."""
+        """Batch labels from per-step features (T, n, 5) -> (T, n) int64, NO_LABEL if dead.
+
+        The window of each step is that of ``sliding_windows`` (the first frame repeated
+        before the start)."""
+        if not self.fitted:
+            raise RuntimeError("DefenseClusterLabeller is not fitted")
+        features = np.asarray(features, dtype=float)
+        if features.ndim != 3 or features.shape[2] != len(FEATURE_NAMES):
+            raise ValueError(f"features must be (T, n, {len(FEATURE_NAMES)}), got {features.shape}")
         T, n = features.shape[:2]
-        wins = sliding_windows(features, self.params.window).reshape(T * n, self.params.window, -1)
-        labels = self.predict(wins).reshape(T, n)
+        w = self.params.window
+        if T == 0:
+            return np.zeros((0, n), dtype=np.int64)
+        scaled = self._scale(features)
+        frames = np.ascontiguousarray(np.concatenate([np.repeat(scaled[:1], w - 1, axis=0), scaled]))
+        clusters = self.nearest_at(frames, np.arange(w - 1, T + w - 1), np.zeros(n, np.int64))
+        labels = self.names[clusters]
         if alive is not None:
             labels = np.where(alive, labels, NO_LABEL)
         return labels
@@ -483,9 +507,10 @@ class DefenseClusterLabeller:
 
 
 class DefenseOnlineLabeller:
-    """Online defense labels: a ring buffer of the last Tw feature frames per
-    defender, each step's windows matched to the fitted centroids by DTW.
-    Equal to ``DefenseClusterLabeller.label_trajectory`` on the same data."""
+    """Online defense labels: the last Tw scaled feature frames per defender, each step's
+    windows matched to the fitted centroids by DTW (``kernels.nearest_centroids``, which
+    tries each robot's previous cluster first). Equal to
+    ``DefenseClusterLabeller.label_trajectory`` on the same data."""
 
     def __init__(
         self,
@@ -499,9 +524,18 @@ class DefenseOnlineLabeller:
         self.params = labeller.params
         self.n_agents = n_agents
         self.base = np.array(base, dtype=float).reshape(2)
-        self._buf = np.zeros((self.params.window, n_agents, len(FEATURE_NAMES)))
+        w = self.params.window
+        # Each frame is written twice, at t % Tw and t % Tw + Tw, so that the last Tw frames
+        # are always the contiguous rows t % Tw + 1 ... t % Tw + Tw: no copy per step.
+        self._frames = np.zeros((2 * w, n_agents, len(FEATURE_NAMES)))
+        self._raw = np.zeros((1, n_agents, len(FEATURE_NAMES)))
+        self._ends = np.zeros(1, dtype=np.int64)
+        self._clusters = np.zeros((1, n_agents), dtype=np.int64)
         self._t = 0
         self._all_alive = np.ones(n_agents, dtype=bool)
+        self._centroids = labeller.scaled_centroids()
+        p = self.params
+        self._constants = (p.approach_speed, p.support_radius, p.no_intruder_distance, _TINY)
 
     def reset(self) -> None:
         """Forget the window (call at env.reset)."""
@@ -520,24 +554,31 @@ class DefenseOnlineLabeller:
         def_pos, def_vel: (n, 2); int_pos: (m, 2); int_alive: (m,) or None;
         def_alive: (n,) or None. Returns (n,) int64 into DEFENSE_INTENTS, NO_LABEL if dead.
         """
+        n = self.n_agents
         if int_alive is None:
             int_alive = np.ones(len(int_pos), dtype=bool)
         alive = self._all_alive if def_alive is None else np.asarray(def_alive, dtype=bool)
-        frame = defense_features(
-            np.asarray(def_pos, float), np.asarray(def_vel, float), np.asarray(int_pos, float),
-            np.asarray(int_alive, bool), self.base, self.params, alive,
+        int_pos = np.asarray(int_pos, dtype=np.float64)
+        defense_features_kernel(
+            np.asarray(def_pos, dtype=np.float64).reshape(1, n, 2),
+            np.asarray(def_vel, dtype=np.float64).reshape(1, n, 2),
+            int_pos.reshape(1, -1, 2), np.asarray(int_alive, dtype=bool).reshape(1, -1),
+            alive.reshape(1, n), self.base, *self._constants, self._raw,
         )
-        w = self.params.window
+        w, lab = self.params.window, self.labeller
+        slot = self._t % w
+        frames = self._frames
+        np.divide(self._raw[0] - lab.mean, lab.std, out=frames[slot])
         if self._t == 0:
-            self._buf[:] = frame  # same edge padding as sliding_windows
+            frames[:] = frames[slot]  # same edge padding as sliding_windows
         else:
-            self._buf[self._t % w] = frame
+            frames[slot + w] = frames[slot]
         self._t += 1
-        # Chronological order: oldest slot first.
-        order = (np.arange(w) + self._t) % w
-        windows = np.swapaxes(self._buf[order], 0, 1)  # (n, Tw, F)
-        labels = self.labeller.predict(windows)
-        return np.where(alive, labels, NO_LABEL)
+        self._ends[0] = slot + w
+        nearest_centroids(frames, self._ends, self._centroids, self._clusters[0], self._clusters)
+        labels = lab.names[self._clusters[0]]
+        labels[~alive] = NO_LABEL
+        return labels
 
 
 def auto_check_defense(

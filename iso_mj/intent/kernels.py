@@ -1,0 +1,171 @@
+"""Compiled per-step kernels of the defense labeller (numba), one loop nest per job.
+
+The online labeller runs inside every `env.step`. In numpy its work is a few dozen small
+array calls (features) plus 300 DTW distances a step at n = 10 against 30 centroids;
+through dtaidistance's block matrix that cost about 1.4 ms a step, mostly Python around the
+C. Here each job is one compiled call:
+
+* `defense_features_kernel`: the five per-step features of `dtw.defense_features`,
+  computed with the same IEEE operations in the same order (no fast-math), for L instants
+  at once (L = 1 online, L = T in batch), so batch and online stay one implementation.
+* `nearest_centroids`: for each window, the index of the nearest centroid by DTW, equal to
+  `argmin` over dtaidistance's `dtw_ndim` distances (the square root of the sum of squared
+  frame distances along the best path, no window or pruning settings): the recursion is
+  dtaidistance's, cell by cell, so the distances are the same floats. It is faster because
+  it only needs the argmin: it starts from a hint (the robot's cluster at the previous
+  step, usually still the nearest), then skips a centroid whose first and last cells
+  alone already cost more than the best so far (LB_Kim), and abandons one as soon as every
+  cell of a DTW row is farther than the best. Both are exact: every warping path starts
+  at the first cell, ends at the last, crosses each row, and the costs are non-negative,
+  so the final distance is at least each of these bounds. Ties go to the lower index, as `np.argmin` does.
+
+numba is a dependency of tslearn already, so it adds nothing to install; kernels are
+cached on disk (`cache=True`), so only the first process compiles them (about 2 s).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, nogil=True)
+def defense_features_kernel(
+    def_pos: np.ndarray,
+    def_vel: np.ndarray,
+    int_pos: np.ndarray,
+    int_alive: np.ndarray,
+    def_alive: np.ndarray,
+    base: np.ndarray,
+    approach_speed: float,
+    support_radius: float,
+    no_intruder_distance: float,
+    tiny: float,
+    out: np.ndarray,
+) -> None:
+    """def_pos, def_vel (L, n, 2); int_pos (L, m, 2); int_alive (L, m); def_alive (L, n);
+    base (2,); out (L, n, 5) receives (intruder distance, approach speed, base distance,
+    speed, support) in `dtw.FEATURE_NAMES` order."""
+    L, n = def_pos.shape[0], def_pos.shape[1]
+    m = int_pos.shape[1]
+    nearest = np.empty(n, dtype=np.int64)
+    for t in range(L):
+        for i in range(n):
+            px, py = def_pos[t, i, 0], def_pos[t, i, 1]
+            best, k, bx, by = np.inf, 0, 0.0, 0.0
+            for j in range(m):  # the nearest alive intruder, the first of equals (np.argmin)
+                if int_alive[t, j]:
+                    dx, dy = int_pos[t, j, 0] - px, int_pos[t, j, 1] - py
+                    d = np.sqrt(dx * dx + dy * dy)
+                    if d < best:
+                        best, k, bx, by = d, j, dx, dy
+            vx, vy = def_vel[t, i, 0], def_vel[t, i, 1]
+            if best < np.inf:
+                scale = max(best, tiny)
+                out[t, i, 0] = best
+                out[t, i, 1] = vx * (bx / scale) + vy * (by / scale)
+            else:
+                out[t, i, 0] = no_intruder_distance
+                out[t, i, 1] = 0.0
+            nearest[i] = k
+            ox, oy = px - base[0], py - base[1]
+            out[t, i, 2] = np.sqrt(ox * ox + oy * oy)
+            out[t, i, 3] = np.sqrt(vx * vx + vy * vy)
+        any_intruder = _has_intruder(int_alive, t, m)
+        for i in range(n):  # support: a teammate on the same intruder, closer, engaging it, near
+            support = 0.0
+            if any_intruder:
+                for j in range(n):
+                    if j == i or not def_alive[t, j] or nearest[j] != nearest[i]:
+                        continue
+                    if not (out[t, j, 0] < out[t, i, 0] and out[t, j, 1] > approach_speed):
+                        continue
+                    dx, dy = def_pos[t, i, 0] - def_pos[t, j, 0], def_pos[t, i, 1] - def_pos[t, j, 1]
+                    if np.sqrt(dx * dx + dy * dy) < support_radius:
+                        support = 1.0
+                        break
+            out[t, i, 4] = support
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _has_intruder(int_alive: np.ndarray, t: int, m: int) -> bool:
+    for j in range(m):
+        if int_alive[t, j]:
+            return True
+    return False
+
+
+@numba.njit(cache=True, nogil=True)
+def _dtw_within(
+    frames: np.ndarray, start: int, robot: int, centroids: np.ndarray, c: int, bound: float,
+    prev: np.ndarray, cur: np.ndarray,
+) -> float:
+    """DTW distance between frames[start : start + W, robot] and centroids[c], or inf as soon
+    as it is certain to exceed `bound` (a row whose every cell is above bound**2)."""
+    W, F = centroids.shape[1], centroids.shape[2]
+    if bound < np.inf:  # LB_Kim: every path starts at cell (0, 0) and ends at (W - 1, W - 1)
+        low = 0.0
+        for f in range(F):
+            e = frames[start, robot, f] - centroids[c, 0, f]
+            low += e * e
+        if W > 1:
+            for f in range(F):
+                e = frames[start + W - 1, robot, f] - centroids[c, W - 1, f]
+                low += e * e
+        if np.sqrt(low) > bound:
+            return np.inf
+    prev[0] = 0.0
+    for j in range(1, W + 1):
+        prev[j] = np.inf
+    for r in range(W):
+        cur[0] = np.inf
+        row_min = np.inf
+        for j in range(W):
+            d = 0.0
+            for f in range(F):
+                e = frames[start + r, robot, f] - centroids[c, j, f]
+                d += e * e
+            low = prev[j]  # diagonal, then up, then left: dtaidistance's order
+            if prev[j + 1] < low:
+                low = prev[j + 1]
+            if cur[j] < low:
+                low = cur[j]
+            value = d + low
+            cur[j + 1] = value
+            if value < row_min:
+                row_min = value
+        if np.sqrt(row_min) > bound:
+            return np.inf
+        prev, cur = cur, prev
+    return np.sqrt(prev[W])
+
+
+@numba.njit(cache=True, nogil=True)
+def nearest_centroids(
+    frames: np.ndarray, ends: np.ndarray, centroids: np.ndarray, hints: np.ndarray, out: np.ndarray
+) -> None:
+    """Nearest centroid by DTW of each robot's window ending at each of `ends`.
+
+    frames (S, n, F) scaled features; the window (e, i) is frames[ends[e] - W + 1 : ends[e] + 1, i]
+    with W = centroids.shape[1]; centroids (k, W, F); hints (n,) the centroid to try first
+    for the first end (later ends try the previous end's answer); out (E, n) int64.
+    """
+    W, k = centroids.shape[1], centroids.shape[0]
+    n = frames.shape[1]
+    prev = np.empty(W + 1)
+    cur = np.empty(W + 1)
+    for e in range(ends.shape[0]):
+        start = ends[e] - W + 1
+        for i in range(n):
+            first = hints[i] if e == 0 else out[e - 1, i]
+            if first < 0 or first >= k:
+                first = 0
+            best = _dtw_within(frames, start, i, centroids, first, np.inf, prev, cur)
+            chosen = first
+            for c in range(k):
+                if c == first:
+                    continue
+                d = _dtw_within(frames, start, i, centroids, c, best, prev, cur)
+                if d < best or (d == best and c < chosen):
+                    best, chosen = d, c
+            out[e, i] = chosen
