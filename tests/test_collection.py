@@ -72,7 +72,7 @@ def test_scripted_grip_carries_a_light_resource_with_the_robot():
     assert env.pad_contacts()[0, 5]
     before = env.resource_positions[5].copy()
     env.step({"robot_0": GRIP})
-    assert env.grip[0] == 5 and env.data.eq_active[env._eq_ids[0, 5]] == 1
+    assert env.grip[0] == 5 and env.data.eq_active[env.physics.eq_ids[0, 5]] == 1
     np.testing.assert_allclose(env.resource_positions[5], before, atol=0.03)  # the hitch holds it where it was
     gap = env.resource_positions[5] - env.positions[0]
     for _ in range(20):
@@ -258,7 +258,7 @@ def test_grip_holds_grip_again_is_a_no_op_and_release_lets_go():
     assert env.grip[0] == 5 and obs["robot_0"][7] == 1.0 and obs["robot_0"][10] == 0.0
     for _ in range(3):
         env.step({"robot_0": GRIP} | idle)  # gripping again keeps the hold
-        assert env.grip[0] == 5 and env.data.eq_active[env._eq_ids[0, 5]] == 1
+        assert env.grip[0] == 5 and env.data.eq_active[env.physics.eq_ids[0, 5]] == 1
     env.step({"robot_0": RELEASE} | idle)
     assert env.grip[0] == -1 and not env.data.eq_active.any()
     env.step({"robot_0": RELEASE} | idle)  # nothing held: a no-op

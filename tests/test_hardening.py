@@ -289,7 +289,7 @@ def test_a_placement_constraint_is_met_or_refused():
     env = make_env("navigation", n_agents=3, min_start_goal_distance=8.0)
     for seed in range(5):
         env.reset(seed=seed)
-        starts = np.stack([env.data.qpos[env._qpos_adr[i]] for i in range(3)])
+        starts = np.stack([env.data.qpos[env.physics.qpos_adr[i]] for i in range(3)])
         assert (np.linalg.norm(env.goals - starts, axis=1) >= 8.0).all()
 
 

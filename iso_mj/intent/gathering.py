@@ -329,12 +329,12 @@ class CheckpointMix(BatchPolicy):
     generator seeded with `seed`, in the order the episodes start."""
 
     def __init__(self, world: str, mix: Any, inner, env, seed: int = 0):
-        from iso_mj.worlds.navigation.task import ObservationLayout
+        from iso_mj.worlds.navigation.task import observation_layout
 
         if world != "navigation":
             raise ValueError(f"mix over a checkpoint: no observation-level mix for world {world!r} (navigation only)")
         self.world, self.mix, self.inner = world, mix, inner
-        self.scale = ObservationLayout(env.config).scale
+        self.scale = observation_layout(env.config).scale
         self.rng = np.random.default_rng(seed)
         self.states: list = []
         self.intent_probs = None

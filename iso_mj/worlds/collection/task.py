@@ -32,88 +32,43 @@ from typing import Any
 import gymnasium
 import mujoco
 import numpy as np
-from dm_control import mjcf
 
 from iso_mj.config import CollectionConfig
 from iso_mj.envs.base import MujocoParallelEnv, StepOutcome
 from iso_mj.intent.rules import COLLECTION_INTENTS, CollectionLabeller, CollectionParams
-from iso_mj.resources import agent_xml
-from iso_mj.sim import (
-    KIND_RESOURCE,
-    World,
-    add_mocap_markers,
-    compile_world,
-    make_arena,
-    sample_separated,
-)
-from iso_mj.sim.world import ROBOT_PREFIX
+from iso_mj.sim import World, sample_separated
+from iso_mj.worlds.collection.physics import PAD_REACH, ROBOT_RADIUS, CollectionPhysics
+from iso_mj.worlds.layout import Block, ObservationLayout, pairwise_offsets, self_distances
 
 STOP, FORWARD, BACKWARD, LEFT, RIGHT, GRIP, RELEASE = range(7)
 N_ACTIONS = 7
 REWARD_TERMS = ("step", "delivery", "coop", "approach", "carry")  # infos["reward_terms"], episode_stats["return_<term>"]
-ROBOT_RADIUS = 0.3  # the chassis footprint (0.22 x 0.215 half extents) with some room
-PAD_REACH = 0.28  # robot centre to the front of its gripper pad (agents/diff_drive.xml)
 MAX_SPEED = 1.5  # m/s, for scaling observations
 MAX_YAW_RATE = 3.0  # rad/s
-CHASSIS_OFFSET = np.array([0.0, 0.0, 0.1])  # `body` inside the free attachment frame
-HITCH = np.array([0.0, 0.0, -0.02])  # the grip's ball joint in the chassis frame: the axle midpoint
-GRIP_MARGIN = 0.03  # the gripper pad reports contacts this far out, without force
-RESOURCE_HALF_HEIGHT = 0.15
-FOOT_RADIUS = 0.02  # the spheres a resource stands on (the floor touches only these)
-FOOT_LIFT = 0.005  # the cylinder's bottom clears the floor by this much at rest
-FOOT_AT = 0.7  # feet sit at this fraction of the resource radius, four of them
-RESOURCE_REST_Z = RESOURCE_HALF_HEIGHT + FOOT_LIFT  # body centre height at rest
 OBS_CLIP = 2.0
-QPOS_PER_ROBOT, QVEL_PER_ROBOT = 10, 9  # free joint + two wheel hinges + the hitch slide
-HITCH_SPRING = 50.0  # N/m: the hitch slide's spring (a soft vertical coupling)
-HITCH_TRAVEL = 0.03  # m: the hitch slide's range either side of rest
-QPOS_PER_RESOURCE, QVEL_PER_RESOURCE = 7, 6
 
 
-def attach_wheeled_robots(arena: mjcf.RootElement, n: int) -> list[str]:
-    """Attach `n` copies of `agents/diff_drive.xml` as `robot_<i>`, each on a free joint.
-
-    dm_control only allows a free joint at the top level of the composed model, so the
-    joint sits on the attachment frame (body and joint both named `robot_<i>/`).
-    """
-    names = []
-    for i in range(n):
-        robot = mjcf.from_path(str(agent_xml("diff_drive.xml")))
-        robot.model = f"{ROBOT_PREFIX}_{i}"
-        arena.worldbody.attach(robot).add("freejoint")
-        names.append(robot.model)
-    return names
-
-
-class ObservationLayout:
-    """Column blocks of the collection observation (the spec table's order) and their scales."""
-
-    BASE = 13
-
-    def __init__(self, cfg: CollectionConfig):
-        K, M = cfg.n_resources_observed, cfg.n_neighbours
-        self.k = min(K, cfg.n_resources)  # resource slots that can be filled
-        self.m = min(M, cfg.n_agents - 1)  # neighbours actually present
-        base = self.BASE
-        self.res_pos = slice(base, base + 2 * self.k)
-        self.res_heavy = slice(base + 2 * K, base + 2 * K + self.k)
-        self.res_others = slice(base + 3 * K, base + 3 * K + self.k)
-        self.res_present = slice(base + 4 * K, base + 4 * K + self.k)
-        base += 5 * K
-        self.nb_pos = slice(base, base + 2 * self.m)
-        self.nb_grip = slice(base + 2 * M, base + 2 * M + self.m)
-        self.nb_present = slice(base + 3 * M, base + 3 * M + self.m)
-        self.dim = base + 4 * M
-        size = cfg.arena_size
-        scale = np.ones(self.dim, dtype=np.float32)
-        scale[0:2] = 2.0 / size
-        scale[4:6] = 1.0 / MAX_SPEED
-        scale[6] = 1.0 / MAX_YAW_RATE
-        scale[11:13] = 1.0 / size
-        scale[self.BASE : self.BASE + 2 * K] = 1.0 / size
-        scale[self.BASE + 3 * K : self.BASE + 4 * K] = 0.5
-        scale[base : base + 2 * M] = 1.0 / size
-        self.scale = scale
+def observation_layout(cfg: CollectionConfig) -> ObservationLayout:
+    """The collection observation's column blocks (the spec table's order) and scales."""
+    K, M = cfg.n_resources_observed, cfg.n_neighbours
+    k = min(K, cfg.n_resources)  # resource slots that can be filled
+    m = min(M, cfg.n_agents - 1)  # neighbours actually present
+    size = cfg.arena_size
+    return ObservationLayout([
+        Block("position", 2, 2.0 / size),
+        Block("heading", 2),
+        Block("velocity", 2, 1.0 / MAX_SPEED),
+        Block("yaw_rate", 1, 1.0 / MAX_YAW_RATE),
+        Block("flags", 4),  # holding, held is heavy, holding heavy alone, grip would take hold
+        Block("depot", 2, 1.0 / size),
+        Block("res_pos", 2 * K, 1.0 / size, filled=2 * k),
+        Block("res_heavy", K, filled=k),
+        Block("res_others", K, 0.5, filled=k),
+        Block("res_present", K, filled=k),
+        Block("nb_pos", 2 * M, 1.0 / size, filled=2 * m),
+        Block("nb_grip", M, filled=m),
+        Block("nb_present", M, filled=m),
+    ])
 
 
 class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
@@ -128,112 +83,25 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
     def _build_world(self) -> World:
         cfg = self.config
         n, R = cfg.n_agents, cfg.n_resources
-        arena = make_arena(cfg.arena_size, cfg.timestep)
-        names = attach_wheeled_robots(arena, n)
-        self.heavy = np.arange(R) < cfg.n_heavy
-        self.resource_radii = np.where(self.heavy, cfg.heavy_radius, cfg.light_radius)
-        masses = np.where(self.heavy, cfg.heavy_mass, cfg.light_mass)
-        robot_bodies = []
-        for name in names:
-            chassis = arena.find("body", f"{name}/body")
-            hitch = chassis.add("body", name="hitch", pos=HITCH.tolist())
-            hitch.add(
-                "joint", name="hitch", type="slide", axis=[0, 0, 1], stiffness=HITCH_SPRING, damping=1.0,
-                limited="true", range=[-HITCH_TRAVEL, HITCH_TRAVEL],
-            )
-            hitch.add("inertial", pos=[0, 0, 0], mass=0.02, diaginertia=[1e-5, 1e-5, 1e-5])
-            robot_bodies.append(hitch)
-        for name in names:
-            pad = arena.find("geom", f"{name}/gripper")
-            pad.margin, pad.gap = GRIP_MARGIN, GRIP_MARGIN  # detect early, push only on touch
-        resource_bodies = []
-        for r in range(R):
-            body = arena.worldbody.add("body", name=f"resource_{r}", pos=[0.0, 0.0, RESOURCE_REST_Z])
-            body.add("freejoint", name=f"resource_{r}")
-            # Contact bits 4 (floor, wheels) and 1 (robots, walls, each other); priority so
-            # the resource's friction, not the floor's, sets the sliding resistance.
-            body.add(
-                "geom", name=f"resource_{r}", type="cylinder",
-                size=[self.resource_radii[r], RESOURCE_HALF_HEIGHT], mass=masses[r],
-                friction=[cfg.resource_friction, 0.005, 0.0001], contype=5, conaffinity=5, priority=1,
-                rgba=[0.85, 0.2, 0.2, 1.0] if self.heavy[r] else [0.95, 0.8, 0.2, 1.0],
-            )
-            foot_r = FOOT_AT * self.resource_radii[r]
-            for k, angle in enumerate(np.arange(4) * np.pi / 2 + np.pi / 4):
-                body.add(
-                    "geom", name=f"resource_{r}_foot_{k}", type="sphere", size=[FOOT_RADIUS], mass=0.0,
-                    pos=[foot_r * np.cos(angle), foot_r * np.sin(angle), FOOT_RADIUS - RESOURCE_REST_Z],
-                    friction=[cfg.resource_friction, 0.005, 0.0001], contype=4, conaffinity=4, priority=1,
-                    rgba=[0.3, 0.3, 0.3, 1.0],
-                )
-            resource_bodies.append(body)
-        for i, robot_body in enumerate(robot_bodies):
-            for r, resource_body in enumerate(resource_bodies):
-                arena.equality.add(
-                    "connect", name=f"grip_{i}_{r}", body1=robot_body, body2=resource_body,
-                    anchor=[0.0, 0.0, 0.0], active="false", solref=[0.02, 1.0],
-                )
-        add_mocap_markers(
-            arena, "depot", [cfg.depot_radius], height=0.02, rgba=(0.2, 0.8, 0.3, 0.4), collides=False
-        )
-        world = compile_world(
-            arena, names, cfg.frame_skip, kinds={"resource_": KIND_RESOURCE}, mocap_prefixes=("depot",)
-        )
-        model = world.model
-        model.opt.timestep = cfg.timestep
-
-        # Ids and index arrays, resolved once. Robots are attached first, then resources, so
-        # their qpos/qvel/ctrl are contiguous robot-major blocks (checked here).
-        robot_q = world.joint_qpos_adr([f"{r}/" for r in names])
-        robot_v = world.joint_dof_adr([f"{r}/" for r in names])
-        res_q = world.joint_qpos_adr([f"resource_{r}" for r in range(R)])
-        res_v = world.joint_dof_adr([f"resource_{r}" for r in range(R)])
-        _check_stride(robot_q, 0, QPOS_PER_ROBOT, "robot qpos")
-        _check_stride(robot_v, 0, QVEL_PER_ROBOT, "robot qvel")
-        _check_stride(res_q, QPOS_PER_ROBOT * n, QPOS_PER_RESOURCE, "resource qpos")
-        _check_stride(res_v, QVEL_PER_ROBOT * n, QVEL_PER_RESOURCE, "resource qvel")
-        self._robot_q = slice(0, QPOS_PER_ROBOT * n)
-        self._robot_v = slice(0, QVEL_PER_ROBOT * n)
-        self._res_q = slice(QPOS_PER_ROBOT * n, QPOS_PER_ROBOT * n + QPOS_PER_RESOURCE * R)
-        self._res_v = slice(QVEL_PER_ROBOT * n, QVEL_PER_ROBOT * n + QVEL_PER_RESOURCE * R)
-        wheels = world.ids("actuator", [f"{r}/{side}" for r in names for side in ("wheel_left", "wheel_right")])
-        if not np.array_equal(wheels, np.arange(2 * n)) or model.nu != 2 * n:
-            raise RuntimeError("wheel actuators are not robot-major in ctrl")
-        self._eq_ids = np.array(
-            [[model.equality(f"grip_{i}_{r}").id for r in range(R)] for i in range(n)], dtype=np.int64
-        )
-        self._chassis_ids = world.ids("body", [f"{r}/body" for r in names])
-        self._resource_body_ids = world.ids("body", [f"resource_{r}" for r in range(R)])
-        # Which robot's gripper pad, which resource, each geom is (-1 for neither).
-        self._pad_owner = np.full(model.ngeom, -1, dtype=np.int64)
-        self._pad_geoms = world.ids("geom", [f"{r}/gripper" for r in names])
-        self._pad_owner[self._pad_geoms] = np.arange(n)
-        self._pad_collision = (int(model.geom_contype[self._pad_geoms[0]]), int(model.geom_conaffinity[self._pad_geoms[0]]))
-        self._resource_of_geom = np.full(model.ngeom, -1, dtype=np.int64)
-        self._resource_of_geom[world.ids("geom", [f"resource_{r}" for r in range(R)])] = np.arange(R)
+        self.physics = physics = CollectionPhysics(cfg)
+        self.heavy, self.resource_radii = physics.heavy, physics.resource_radii
         # The wheel torques of each action, one (2,) row per action.
         drive, turn = cfg.drive_torque, cfg.turn_torque
         self._wheel_table = np.array(
             [[0.0, 0.0], [drive, drive], [-drive, -drive], [-turn, turn], [turn, -turn]]
         )
+        self.depot = physics.depot
+        self._layout = observation_layout(cfg)
+        self._k = min(cfg.n_resources_observed, R)
+        self._m = min(cfg.n_neighbours, n - 1)
         half = cfg.arena_size / 2.0
-        spacing = 2.0 * max(cfg.heavy_radius, cfg.light_radius) + 0.3
-        self._storage = np.stack(
-            [np.full(R, half + 1.0 + spacing / 2 + spacing * (np.arange(R) // 8)),
-             -half + spacing * (np.arange(R) % 8) + spacing / 2],
-            axis=1,
-        )
-        self.depot = np.asarray(cfg.depot_position, dtype=np.float64)
-        self._layout = ObservationLayout(cfg)
         corners = np.array([[sx * half, sy * half] for sx in (-1, 1) for sy in (-1, 1)])
         self._carry_span = float(np.max(np.hypot(*(corners - self.depot).T)) - cfg.depot_radius)  # d_max
         self._approach_span = float(np.sqrt(2.0) * cfg.arena_size)  # g_max
-        self._self_distance = np.diag(np.full(n, np.inf))
+        self._self_distance = self_distances(n)
         self._rows = np.arange(n)[:, None]
-        self._eye = np.eye(n, dtype=bool)
-        self._measure_rest_pose(model, n)
         self._labeller = CollectionLabeller(n, CollectionParams(d_coop=cfg.d_coop))
-        return world
+        return physics.world
 
     def _make_action_space(self) -> gymnasium.spaces.Discrete:
         return gymnasium.spaces.Discrete(N_ACTIONS)
@@ -276,21 +144,7 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
 
     def _place(self, starts: np.ndarray, yaws: np.ndarray, resources: np.ndarray) -> None:
         n, R = self._n, self.config.n_resources
-        data = self.data
-        data.qvel[:] = 0.0
-        robots = data.qpos[self._robot_q].reshape(n, QPOS_PER_ROBOT)
-        robots[:] = 0.0
-        robots[:, 0:2] = starts
-        robots[:, 3] = np.cos(yaws / 2.0)
-        robots[:, 6] = np.sin(yaws / 2.0)
-        res = data.qpos[self._res_q].reshape(R, QPOS_PER_RESOURCE)
-        res[:] = 0.0
-        res[:, 0:2] = resources
-        res[:, 2] = RESOURCE_REST_Z
-        res[:, 3] = 1.0
-        data.eq_active[:] = 0
-        self._set_pads(np.arange(n), gripping=False)
-        data.mocap_pos[self.world.mocap_ids["depot"], :2] = self.depot
+        self.physics.place(starts, yaws, resources)
         self.grip = np.full(n, -1, dtype=np.int64)
         self.delivered = np.zeros(R, dtype=bool)
         self._motion = np.full(n, STOP, dtype=np.int64)  # each robot's last wheel command
@@ -322,82 +176,18 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
 
     def _release(self, robots: np.ndarray) -> None:
         """Switch off the hitches of `robots` (each holds a resource) and fold their pads back."""
-        self.data.eq_active[self._eq_ids[robots, self.grip[robots]]] = 0
+        self.physics.unhitch(robots, self.grip[robots])
         self.grip[robots] = -1
-        self._set_pads(robots, gripping=False)
 
     def pad_contacts(self) -> np.ndarray:
         """(n, R) bool: robot i's gripper pad touches resource r (a MuJoCo contact now)."""
-        out = np.zeros((self._n, self.config.n_resources), dtype=bool)
-        if self.data.ncon:
-            geoms = self.data.contact.geom
-            for a, b in ((0, 1), (1, 0)):
-                pad, res = self._pad_owner[geoms[:, a]], self._resource_of_geom[geoms[:, b]]
-                hit = (pad >= 0) & (res >= 0)
-                out[pad[hit], res[hit]] = True
-        return out
+        return self.physics.pad_contacts()
 
     def _hitch(self, i: int, r: int) -> None:
-        """Switch on the hitch (robot i, resource r): a ball joint at the robot's `HITCH`
-        point, matched to the point of the resource that lies there with the robot at rest
-        on the floor where it is now (its position and yaw, the rest height and tilt
-        measured once at build) and the resource upright where it is. Only the point is
-        held: the robot turns freely about it and the resource swings about it."""
-        robot = self.data.qpos[self._robot_q].reshape(self._n, QPOS_PER_ROBOT)[i]
-        res = self.data.qpos[self._res_q].reshape(-1, QPOS_PER_RESOURCE)[r]
+        """Robot i takes hold of resource r (see CollectionPhysics.hitch)."""
         cos, sin = self.cos_sin[i]
-        yaw = np.arctan2(sin, cos)
-        q1 = np.empty(4)
-        mujoco.mju_mulQuat(q1, np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]), self._rest_tilt)
-        point = np.empty(3)
-        mujoco.mju_rotVecQuat(point, CHASSIS_OFFSET + HITCH, q1)
-        point += (robot[0], robot[1], self._rest_height)
-        w, z = res[3], res[6]
-        res_yaw = 2.0 * np.arctan2(z, w)  # an upright resource: its yaw only
-        local = np.empty(3)
-        mujoco.mju_rotVecQuat(
-            local, point - (res[0], res[1], RESOURCE_REST_Z),
-            np.array([np.cos(res_yaw / 2), 0.0, 0.0, -np.sin(res_yaw / 2)]),
-        )
-        eq = self._eq_ids[i, r]
-        # Connect data: the anchor in body1's frame (3), the same point in body2's frame (3).
-        self.model.eq_data[eq, 0:3] = 0.0  # the hitch body's origin
-        self.model.eq_data[eq, 3:6] = local
-        self.data.eq_active[eq] = 1
+        self.physics.hitch(i, r, cos, sin)
         self.grip[i] = r
-        self._set_pads(np.array([i]), gripping=True)
-
-    def _set_pads(self, robots: np.ndarray, gripping: bool) -> None:
-        """A gripping robot's pad folds away (collides with nothing) so that the robot turns
-        freely under its hitch; it is back when the robot lets go."""
-        pads = self._pad_geoms[robots]
-        contype, conaffinity = (0, 0) if gripping else self._pad_collision
-        self.model.geom_contype[pads] = contype
-        self.model.geom_conaffinity[pads] = conaffinity
-
-    def _measure_rest_pose(self, model: mujoco.MjModel, n: int) -> None:
-        """The height and tilt (quaternion, yaw removed) of a robot at rest on the floor,
-        from the physics: robot 0 settles alone on a scratch MjData (the others and the
-        resources are held high above the arena, out of contact)."""
-        R = self.config.n_resources
-        data = mujoco.MjData(model)
-        robots = data.qpos[self._robot_q].reshape(n, QPOS_PER_ROBOT)
-        robots[:, 0] = 2.0 * np.arange(n)
-        robots[:, 2] = 10.0
-        robots[0, 2] = 0.0
-        robots[:, 3] = 1.0
-        res = data.qpos[self._res_q].reshape(R, QPOS_PER_RESOURCE)
-        res[:, 0] = 2.0 * np.arange(R)
-        res[:, 2] = 20.0
-        res[:, 3] = 1.0
-        mujoco.mj_step(model, data, nstep=60)
-        quat = robots[0, 3:7] / np.linalg.norm(robots[0, 3:7])
-        w, x, y, z = quat
-        yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        unyaw = np.array([np.cos(yaw / 2), 0.0, 0.0, -np.sin(yaw / 2)])
-        self._rest_tilt = np.empty(4)
-        mujoco.mju_mulQuat(self._rest_tilt, unyaw, quat)
-        self._rest_height = float(robots[0, 2])
 
     def _after_physics(self) -> StepOutcome:
         cfg, n = self.config, self._n
@@ -479,7 +269,7 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
     def _deliver(self, arrived: np.ndarray, delivery: np.ndarray, events: dict[str, float]) -> None:
         """Pay for (into `delivery`, per robot), release and park the resources that just
         entered the depot."""
-        cfg, data = self.config, self.data
+        cfg = self.config
         live = self._live
         for r in arrived:
             holders = np.flatnonzero(self.grip == r)
@@ -490,18 +280,14 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
                 delivery[live] += cfg.reward_delivery / self._n
         self.delivered[arrived] = True
         events["delivered"] = float(len(arrived))
-        res_q = data.qpos[self._res_q].reshape(-1, QPOS_PER_RESOURCE)
-        res_q[arrived] = [0.0, 0.0, RESOURCE_REST_Z, 1.0, 0.0, 0.0, 0.0]
-        res_q[arrived, 0:2] = self._storage[arrived]
-        data.qvel[self._res_v].reshape(-1, QVEL_PER_RESOURCE)[arrived] = 0.0
+        self.physics.park(arrived)
         self._refresh()
 
     def _refresh(self) -> None:
         """Read robot and resource poses once per step; everything else uses these."""
-        n = self._n
-        qpos, qvel = self.data.qpos, self.data.qvel
-        robots = qpos[self._robot_q].reshape(n, QPOS_PER_ROBOT)
-        vel = qvel[self._robot_v].reshape(n, QVEL_PER_ROBOT)
+        physics = self.physics
+        robots = physics.robot_qpos()
+        vel = physics.robot_qvel()
         self.positions = robots[:, 0:2].copy()
         self.velocities = vel[:, 0:2].copy()
         self.yaw_rates = vel[:, 5].copy()
@@ -509,13 +295,10 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         cos, sin = 1.0 - 2.0 * (y * y + z * z), 2.0 * (w * z + x * y)
         norm = np.hypot(cos, sin)
         self.cos_sin = np.stack([cos / norm, sin / norm], axis=1)
-        self.resource_positions = qpos[self._res_q].reshape(-1, QPOS_PER_RESOURCE)[:, 0:2].copy()
+        self.resource_positions = physics.resource_qpos()[:, 0:2].copy()
         to_depot = self.resource_positions - self.depot
         self._res_depot_distance = np.hypot(to_depot[:, 0], to_depot[:, 1])
-        delta = self.positions[None, :, :] - self.positions[:, None, :]  # [i, j] = p_j - p_i
-        self._rel = delta
-        self._dist = np.hypot(delta[..., 0], delta[..., 1])
-        self._dist += self._self_distance
+        self._rel, self._dist = pairwise_offsets(self.positions, self._self_distance)  # [i, j] = p_j - p_i
 
     @property
     def reward_terms(self) -> dict[str, float]:
@@ -552,22 +335,22 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         targets = np.concatenate([self.depot[None], self.resource_positions])
         rel = self._to_robot_frame(targets[None, :, :] - self.positions[:, None, :])
         obs[:, 11:13] = rel[:, 0]
-        if L.k:
+        if self._k:
             res_rel = rel[:, 1:]
             distance = np.hypot(res_rel[..., 0], res_rel[..., 1])
             distance[:, self.delivered] = np.inf
-            nearest = np.argsort(distance, axis=1)[:, : L.k]
+            nearest = np.argsort(distance, axis=1)[:, : self._k]
             present = ~self.delivered[nearest]
             others = holders[nearest] - (self.grip[:, None] == nearest)
-            obs[:, L.res_pos] = (res_rel[self._rows, nearest] * present[..., None]).reshape(n, -1)
-            obs[:, L.res_heavy] = self.heavy[nearest] & present
-            obs[:, L.res_others] = others * present
-            obs[:, L.res_present] = present
-        if L.m:
-            nearest = np.argsort(self._dist, axis=1)[:, : L.m]
-            obs[:, L.nb_pos] = self._to_robot_frame(self._rel[self._rows, nearest]).reshape(n, -1)
-            obs[:, L.nb_grip] = gripping[nearest]
-            obs[:, L.nb_present] = 1.0
+            obs[:, L["res_pos"]] = (res_rel[self._rows, nearest] * present[..., None]).reshape(n, -1)
+            obs[:, L["res_heavy"]] = self.heavy[nearest] & present
+            obs[:, L["res_others"]] = others * present
+            obs[:, L["res_present"]] = present
+        if self._m:
+            nearest = np.argsort(self._dist, axis=1)[:, : self._m]
+            obs[:, L["nb_pos"]] = self._to_robot_frame(self._rel[self._rows, nearest]).reshape(n, -1)
+            obs[:, L["nb_grip"]] = gripping[nearest]
+            obs[:, L["nb_present"]] = 1.0
         obs *= L.scale  # one multiply normalises every column (see the spec table)
         np.minimum(obs, OBS_CLIP, out=obs)
         np.maximum(obs, -OBS_CLIP, out=obs)
@@ -622,7 +405,3 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         ]
         return np.clip(np.concatenate(parts), -OBS_CLIP, OBS_CLIP).astype(np.float32)
 
-
-def _check_stride(adr: np.ndarray, start: int, stride: int, what: str) -> None:
-    if not np.array_equal(adr, start + stride * np.arange(len(adr))):
-        raise RuntimeError(f"{what} is not a contiguous block: attach robots before resources")

@@ -37,26 +37,17 @@ from typing import Any
 import gymnasium
 import mujoco
 import numpy as np
-from dm_control import mjcf
 
 from iso_mj.config import DefenseConfig
 from iso_mj.envs.base import MujocoParallelEnv, StepOutcome
 from iso_mj.intent.dtw import DEFENSE_INTENTS, DefenseClusterLabeller, DefenseOnlineLabeller
-from iso_mj.resources import agent_xml, asset_path
-from iso_mj.sim import (
-    KIND_INTRUDER,
-    PlacementError,
-    World,
-    add_mocap_markers,
-    attach_robots,
-    compile_world,
-    make_arena,
-    sample_separated,
-)
+from iso_mj.resources import asset_path
+from iso_mj.sim import PlacementError, World, sample_separated
+from iso_mj.worlds.defense.physics import BODY_RADIUS, DefensePhysics
+from iso_mj.worlds.layout import Block
+from iso_mj.worlds.layout import ObservationLayout as Columns
 
-BODY_RADIUS = 0.25  # defenders and intruders alike
 OBS_CLIP = 2.0
-INTRUDER_PREFIX = "intruder"
 LABELLER_FILE = "labellers/defense_v0.npz"
 
 # Positions in a row of the per-step distance order (see DefenseEnv._refresh): the base
@@ -66,8 +57,8 @@ BASE, SELF, FIRST_DEFENDER = 0, 1, 2
 
 
 class ObservationLayout:
-    """Column blocks of the defense observation (the spec table's order), their scales, and
-    the bodies that fill them (as positions in the distance order)."""
+    """The defense observation's column blocks (the spec table's order) and their scales,
+    plus the bodies that fill its slots (as positions in the distance order)."""
 
     def __init__(self, cfg: DefenseConfig):
         K, M = cfg.n_intruders_observed, cfg.n_neighbours
@@ -75,9 +66,21 @@ class ObservationLayout:
         k_i, k_d = min(K, m), min(M, n - 1)  # slots that can ever be filled
         S = K + M
         self.slots = S
-        self.dim = 8 + 5 * S
-        self.slot_block = slice(8, 8 + 4 * S)
-        self.flag_block = slice(8 + 4 * S, 8 + 5 * S)
+        half, size, vmax = cfg.arena_size / 2.0, cfg.arena_size, cfg.max_speed
+        intruder_v, defender_v = 1.0 / (vmax + cfg.intruder_speed), 1.0 / (2.0 * vmax)
+        columns = Columns(
+            [
+                Block("position", 2, 1.0 / half),
+                Block("velocity", 2, 1.0 / vmax),
+                Block("base_position", 2, 1.0 / half),
+                Block("base_velocity", 2, 1.0 / vmax),
+                Block("slots", 4 * S, np.tile([1.0 / size] * 2 + [intruder_v] * 2, K).tolist()
+                      + np.tile([1.0 / size] * 2 + [defender_v] * 2, M).tolist()),
+                Block("flags", S),
+            ]
+        )
+        self.dim, self.scale = columns.dim, columns.scale
+        self.slot_block, self.flag_block = columns["slots"], columns["flags"]
         first_intruder = n + 1
         self.order_columns = np.concatenate(
             [[SELF, BASE], first_intruder + np.arange(k_i), FIRST_DEFENDER + np.arange(k_d)]
@@ -90,15 +93,6 @@ class ObservationLayout:
         flags = np.ones((m + 1, k_i + k_d))
         flags[:, :k_i] = np.arange(k_i)[None, :] < np.arange(m + 1)[:, None]
         self.flags = flags
-        half, size, vmax = cfg.arena_size / 2.0, cfg.arena_size, cfg.max_speed
-        scale = np.ones((self.dim,), dtype=np.float32)
-        scale[[0, 1, 4, 5]] = 1.0 / half
-        scale[[2, 3, 6, 7]] = 1.0 / vmax
-        slots = scale[self.slot_block].reshape(S, 4)
-        slots[:, 0:2] = 1.0 / size
-        slots[:K, 2:4] = 1.0 / (vmax + cfg.intruder_speed)
-        slots[K:, 2:4] = 1.0 / (2.0 * vmax)
-        self.scale = scale
 
 
 class DefenseEnv(MujocoParallelEnv[DefenseConfig]):
@@ -113,41 +107,14 @@ class DefenseEnv(MujocoParallelEnv[DefenseConfig]):
     def _build_world(self) -> World:
         cfg = self.config
         n, m = cfg.n_agents, cfg.n_intruders
-        arena = make_arena(cfg.arena_size, cfg.timestep)
-        names = attach_robots(arena, "point_mass_force.xml", n)
-        self.intruder_names = _attach_intruders(arena, m, cfg.capture_margin)
-        add_mocap_markers(arena, "base", [cfg.base_radius], height=0.02, rgba=(0.95, 0.8, 0.2, 0.6), collides=False)
-        add_mocap_markers(arena, "ring", [cfg.ring_radius], height=0.01, rgba=(0.95, 0.8, 0.2, 0.12), collides=False)
-        world = compile_world(arena, names, cfg.frame_skip, kinds={f"{INTRUDER_PREFIX}_": KIND_INTRUDER})
+        self.physics = physics = DefensePhysics(cfg)
+        self.intruder_names = physics.intruder_names
+        self._qpos_z, self._qvel_z = physics.qpos_z, physics.qvel_z
         # The DTW + Ward labeller fitted by tools/fit_defense_labeller.py, applied online to
         # each defender's last Tw steps by nearest centroid.
         self._labeller = (
             DefenseOnlineLabeller(DefenseClusterLabeller.load(asset_path(LABELLER_FILE)), n) if cfg.intent_labels else None
         )
-        model = world.model
-        model.opt.timestep = cfg.timestep
-
-        # Ids and index arrays, resolved once. Defenders are attached first, then intruders, so
-        # all slide joints form one block: qpos[0 : 2(n + m)] holds (x, y) of every body in order.
-        bodies = names + self.intruder_names
-        qpos = np.stack([world.joint_qpos_adr([f"{b}/slide_{a}" for b in bodies]) for a in "xy"], axis=1)
-        dofs = np.stack([world.joint_dof_adr([f"{b}/slide_{a}" for b in bodies]) for a in "xy"], axis=1)
-        acts = np.stack([world.ids("actuator", [f"{b}/drive_{a}" for b in bodies]) for a in "xy"], axis=1)
-        qpos_slice, qvel_slice = _block(qpos, "qpos"), _block(dofs, "qvel")
-        if not np.array_equal(acts.ravel(), np.arange(2 * (n + m))):
-            raise RuntimeError("defense actuators are not the first 2(n + m) in order; attach bodies first")
-        # Persistent complex views of the MuJoCo buffers (they never move).
-        self._qpos_z = world.data.qpos[qpos_slice].view(np.complex128)
-        self._qvel_z = world.data.qvel[qvel_slice].view(np.complex128)
-        self._intruder_geoms = world.ids("geom", [f"{b}/shell" for b in self.intruder_names])
-        self._intruder_geom_mask = np.zeros(model.ngeom, dtype=bool)
-        self._intruder_geom_mask[self._intruder_geoms] = True
-
-        # Forces and damping from the config: speed at a unit command = force / damping.
-        model.actuator_gear[acts[:n].ravel(), 0] = cfg.max_force
-        model.dof_damping[dofs[:n].ravel()] = cfg.max_force / cfg.max_speed
-        model.actuator_gear[acts[n:].ravel(), 0] = cfg.intruder_force
-        model.dof_damping[dofs[n:].ravel()] = cfg.intruder_force / cfg.intruder_speed
 
         size = cfg.arena_size
         self.parking = (10.0 * size + np.arange(m, dtype=np.float64)) + 1j * (10.0 * size)
@@ -169,7 +136,7 @@ class DefenseEnv(MujocoParallelEnv[DefenseConfig]):
         self._dodge = (cfg.dodge_gain, cfg.dodge_radius)
         self._zones = (cfg.ring_radius, cfg.base_radius)
         self._area_rewards = np.full(n, cfg.reward_area)
-        return world
+        return physics.world
 
     def _make_action_space(self) -> gymnasium.spaces.Box:
         return gymnasium.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
@@ -260,9 +227,8 @@ class DefenseEnv(MujocoParallelEnv[DefenseConfig]):
         rewards = self._area_rewards.copy()
         events = {"interceptions": 0.0, "joint_interceptions": 0.0, "breaches": 0.0}
         self._hits = self._no_hits
-        data = self.data
-        if data.ncon and self._intruder_geom_mask[data.contact.geom].any():
-            touch = self.world.touching(self._intruder_geom_mask)[:, self._intruder_geoms]  # (n, m)
+        touch = self.physics.touching()  # (n, m), None without any intruder contact
+        if touch is not None:
             touch &= self.active
             caught = np.flatnonzero(touch.any(axis=0))
             if len(caught):
@@ -411,19 +377,6 @@ class DefenseEnv(MujocoParallelEnv[DefenseConfig]):
         return self._zv[self._intruders].view(np.float64)[:, 2:4]
 
 
-def _attach_intruders(arena: mjcf.RootElement, m: int, margin: float) -> list[str]:
-    """Attach `m` named copies `intruder_<j>` of `agents/intruder.xml` at the origin."""
-    names = []
-    for j in range(m):
-        body = mjcf.from_path(str(agent_xml("intruder.xml")))
-        body.model = f"{INTRUDER_PREFIX}_{j}"
-        shell = body.find("geom", "shell")
-        shell.margin = shell.gap = margin  # listed as a contact from `margin` away, no force until touch
-        arena.worldbody.attach(body)
-        names.append(body.model)
-    return names
-
-
 def _edge_points(rng: np.random.Generator, count: int, half: float, spacing: float, tries: int = 200) -> np.ndarray:
     """`count` points uniform along the square of half-side `half`, `spacing` apart."""
     points = np.empty((count, 2))
@@ -440,10 +393,3 @@ def _edge_points(rng: np.random.Generator, count: int, half: float, spacing: flo
         points[j] = candidates[0]
     return points
 
-
-def _block(adr: np.ndarray, what: str) -> slice:
-    """The (k, 2) address array as one slice; the MJCF attaches joints in order."""
-    flat = adr.ravel()
-    if not np.array_equal(flat, np.arange(flat[0], flat[0] + len(flat))):
-        raise RuntimeError(f"defense slide joints are not contiguous in {what}; attach bodies before anything with joints")
-    return slice(int(flat[0]), int(flat[0]) + len(flat))

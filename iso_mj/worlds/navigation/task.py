@@ -25,55 +25,37 @@ from __future__ import annotations
 from typing import Any
 
 import gymnasium
-import mujoco
 import numpy as np
 
 from iso_mj.config import NavigationConfig
 from iso_mj.envs.base import MujocoParallelEnv, StepOutcome
 from iso_mj.intent.rules import NAVIGATION_INTENTS, NavigationLabeller
-from iso_mj.sim import (
-    KIND_ROBOT,
-    KIND_STATIC,
-    ContactOnsets,
-    PlacementError,
-    World,
-    add_mocap_markers,
-    attach_robots,
-    compile_world,
-    make_arena,
-    sample_separated,
-)
+from iso_mj.sim import PlacementError, World, sample_separated
+from iso_mj.worlds.layout import Block, ObservationLayout, pairwise_offsets, self_distances
+from iso_mj.worlds.navigation.physics import ROBOT_RADIUS, NavigationPhysics
 
 # Velocity directions of the five discrete actions: stay, +x, -x, +y, -y.
 MOVES = np.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
-ROBOT_RADIUS = 0.25
 OBS_CLIP = 2.0
 
 
-class ObservationLayout:
-    """Column blocks of the navigation observation (the spec table's order) and their scales."""
-
-    def __init__(self, cfg: NavigationConfig):
-        K, M = cfg.n_neighbours, cfg.n_obstacles_observed
-        self.k = min(K, cfg.n_agents - 1)  # neighbours actually present
-        self.m = min(M, cfg.n_obstacles)
-        base = 7
-        self.nb_pos = slice(base, base + 2 * self.k)
-        self.nb_vel = slice(base + 2 * K, base + 2 * K + 2 * self.k)
-        self.nb_present = slice(base + 4 * K, base + 4 * K + self.k)
-        base += 5 * K
-        self.ob_pos = slice(base, base + 2 * self.m)
-        self.ob_radius = slice(base + 2 * M, base + 2 * M + self.m)
-        self.dim = base + 3 * M
-        size, vmax = cfg.arena_size, cfg.max_speed
-        scale = np.ones(self.dim, dtype=np.float32)
-        scale[0:2] = 2.0 / size
-        scale[2:4] = 1.0 / vmax
-        scale[4:7] = 1.0 / size
-        scale[7 : 7 + 2 * K] = 1.0 / size
-        scale[7 + 2 * K : 7 + 4 * K] = 1.0 / (2.0 * vmax)
-        scale[base : base + 2 * M] = 1.0 / size
-        self.scale = scale
+def observation_layout(cfg: NavigationConfig) -> ObservationLayout:
+    """The navigation observation's column blocks (the spec table's order) and scales."""
+    K, M = cfg.n_neighbours, cfg.n_obstacles_observed
+    k = min(K, cfg.n_agents - 1)  # neighbours actually present
+    m = min(M, cfg.n_obstacles)
+    size, vmax = cfg.arena_size, cfg.max_speed
+    return ObservationLayout([
+        Block("position", 2, 2.0 / size),
+        Block("velocity", 2, 1.0 / vmax),
+        Block("to_goal", 2, 1.0 / size),
+        Block("goal_distance", 1, 1.0 / size),
+        Block("nb_pos", 2 * K, 1.0 / size, filled=2 * k),
+        Block("nb_vel", 2 * K, 1.0 / (2.0 * vmax), filled=2 * k),
+        Block("nb_present", K, filled=k),
+        Block("ob_pos", 2 * M, 1.0 / size, filled=2 * m),
+        Block("ob_radius", M, filled=m),
+    ])
 
 
 class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
@@ -88,48 +70,19 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
     def _build_world(self) -> World:
         cfg = self.config
         n = cfg.n_agents
-        arena = make_arena(cfg.arena_size, cfg.timestep)
-        names = attach_robots(arena, "point_mass.xml", n)
-        low, high = cfg.obstacle_radius
-        self.obstacle_radii = np.linspace(low, high, cfg.n_obstacles) if cfg.n_obstacles else np.empty(0)
-        add_mocap_markers(arena, "obstacle", list(self.obstacle_radii), height=1.0)
-        add_mocap_markers(
-            arena, "target", [cfg.target_radius] * n, height=0.02, rgba=(0.2, 0.9, 0.3, 0.8), collides=False,
-            mesh="zone_ring.stl",
-        )
-        world = compile_world(arena, names, cfg.frame_skip, mocap_prefixes=("obstacle", "target"))
-        world.model.opt.timestep = cfg.timestep
-
-        # Ids and index arrays, resolved once.
-        self._qpos_adr = np.stack(
-            [world.joint_qpos_adr([f"{r}/slide_x" for r in names]), world.joint_qpos_adr([f"{r}/slide_y" for r in names])],
-            axis=1,
-        )
-        self._qvel_adr = np.stack(
-            [world.joint_dof_adr([f"{r}/slide_x" for r in names]), world.joint_dof_adr([f"{r}/slide_y" for r in names])],
-            axis=1,
-        )
-        self._actuator_ids = np.stack(
-            [world.ids("actuator", [f"{r}/drive_x" for r in names]), world.ids("actuator", [f"{r}/drive_y" for r in names])],
-            axis=1,
-        )
-        # The point masses' slide joints are attached in order, so their qpos and qvel are
-        # contiguous blocks: one slice per step instead of a fancy index.
-        self._qpos_slice = _as_slice(self._qpos_adr)
-        self._qvel_slice = _as_slice(self._qvel_adr)
-        self._self_distance = np.diag(np.full(n, np.inf))
+        self.physics = physics = NavigationPhysics(cfg)
+        self.obstacle_radii = physics.obstacle_radii
+        self._self_distance = self_distances(n)
         self._rows = np.arange(n)[:, None]
-        self._layout = ObservationLayout(cfg)  # a robot is never its own neighbour
+        self._layout = observation_layout(cfg)  # a robot is never its own neighbour
+        self._k = min(cfg.n_neighbours, n - 1)
+        self._m = min(cfg.n_obstacles_observed, cfg.n_obstacles)
         self._labeller = NavigationLabeller(n)
-        # Contacts that count as collisions: with robots, walls and obstacles.
-        self._collides = np.isin(world.geom_kind, (KIND_ROBOT, KIND_STATIC))
-        self._onsets = ContactOnsets(world, self._collides)
+        self._onsets = physics.onsets
         self._commands = MOVES * cfg.max_speed
         self._no_contacts = np.zeros(n, dtype=np.int64)
         self._step_rewards = np.full(n, cfg.reward_step)
-        # A robot-robot contact is seen from both robots; count it once in the episode stats.
-        self._collision_weight = np.where(world.geom_kind == KIND_ROBOT, 0.5, 1.0)
-        return world
+        return physics.world
 
     def _make_action_space(self) -> gymnasium.spaces.Discrete:
         return gymnasium.spaces.Discrete(len(MOVES))
@@ -158,10 +111,7 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
             rng, n, half - margin, radius=ROBOT_RADIUS, spacing=0.5, avoid=obstacles, what="robots"
         )
         self.goals = self._sample_goals(rng, starts, obstacles, half - margin)
-        world = self.world
-        self.data.qpos[self._qpos_adr] = starts
-        self.data.mocap_pos[world.mocap_ids["obstacle"], :2] = self.obstacle_positions
-        self.data.mocap_pos[world.mocap_ids["target"], :2] = self.goals
+        self.physics.place(starts, self.obstacle_positions, self.goals)
         self.reached = np.zeros(n, dtype=bool)
         self._onsets.reset()
         self._new_contacts = self._no_contacts
@@ -184,11 +134,7 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
             obstacles = np.asarray(obstacles, float).reshape(-1, 2)
             placed[: len(obstacles)] = obstacles
         self.obstacle_positions, self.goals = placed, goals
-        self.data.qpos[self._qpos_adr] = starts
-        self.data.qvel[:] = 0.0
-        self.data.mocap_pos[self.world.mocap_ids["obstacle"], :2] = placed
-        self.data.mocap_pos[self.world.mocap_ids["target"], :2] = goals
-        mujoco.mj_forward(self.model, self.data)
+        self.physics.place(starts, placed, goals, at_rest=True)
         self._onsets.reset()
         self._refresh()
         self._prev_goal_distance = self._goal_distance
@@ -220,8 +166,7 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
     def _actions_to_ctrl(self, actions: np.ndarray, live: np.ndarray) -> np.ndarray:
         commands = self._commands[actions.astype(np.int64)]
         commands[~live] = 0.0  # out of play: hold still
-        self._ctrl[self._actuator_ids] = commands
-        return self._ctrl
+        return self.physics.set_velocity_commands(self._ctrl, commands)
 
     def _after_physics(self) -> StepOutcome:
         cfg = self.config
@@ -241,42 +186,38 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
         else:
             self._new_contacts = new.sum(axis=1)
             rewards += cfg.reward_collision * self._new_contacts
-            events["collisions"] = float((new[self._live] * self._collision_weight).sum())
+            events["collisions"] = float((new[self._live] * self.physics.collision_weight).sum())
         return StepOutcome(rewards=rewards, terminated=arrived, success=bool(self.reached.all()), events=events)
 
     def _refresh(self) -> None:
         """Read positions and velocities once per step; everything else uses these."""
-        n = self._n
-        self.positions = self.data.qpos[self._qpos_slice].reshape(n, 2).copy()
-        self.velocities = self.data.qvel[self._qvel_slice].reshape(n, 2).copy()
-        delta = self.positions[None, :, :] - self.positions[:, None, :]  # [i, j] = p_j - p_i
-        self._rel = delta
-        self._dist = np.hypot(delta[..., 0], delta[..., 1])
-        self._dist += self._self_distance
+        self.positions = self.physics.positions()
+        self.velocities = self.physics.velocities()
+        self._rel, self._dist = pairwise_offsets(self.positions, self._self_distance)  # [i, j] = p_j - p_i
         to_goal = self.goals - self.positions
         self._goal_distance = np.hypot(to_goal[:, 0], to_goal[:, 1])
 
     def _observations(self) -> np.ndarray:
         # Few, whole-block numpy operations: at small n the cost is per call, not per element.
-        n, L = self._n, self._layout
+        n, L, k, m = self._n, self._layout, self._k, self._m
         obs = np.zeros((n, L.dim), dtype=np.float32)
         obs[:, 0:2] = self.positions
         obs[:, 2:4] = self.velocities
         obs[:, 4:6] = self.goals - self.positions
         obs[:, 6] = self._goal_distance
-        if L.k:
-            nearest = np.argsort(self._dist, axis=1)[:, : L.k]
+        if k:
+            nearest = np.argsort(self._dist, axis=1)[:, :k]
             rows = self._rows
-            obs[:, L.nb_pos] = self._rel[rows, nearest].reshape(n, -1)
-            obs[:, L.nb_vel] = (self.velocities[nearest] - self.velocities[:, None, :]).reshape(n, -1)
-            obs[:, L.nb_present] = 1.0
-        if L.m:
+            obs[:, L["nb_pos"]] = self._rel[rows, nearest].reshape(n, -1)
+            obs[:, L["nb_vel"]] = (self.velocities[nearest] - self.velocities[:, None, :]).reshape(n, -1)
+            obs[:, L["nb_present"]] = 1.0
+        if m:
             rel = self.obstacle_positions[None, :, :] - self.positions[:, None, :]
             gap = np.hypot(rel[..., 0], rel[..., 1])
             gap -= self.obstacle_radii
-            nearest = np.argsort(gap, axis=1)[:, : L.m]
-            obs[:, L.ob_pos] = rel[self._rows, nearest].reshape(n, -1)
-            obs[:, L.ob_radius] = self.obstacle_radii[nearest]
+            nearest = np.argsort(gap, axis=1)[:, :m]
+            obs[:, L["ob_pos"]] = rel[self._rows, nearest].reshape(n, -1)
+            obs[:, L["ob_radius"]] = self.obstacle_radii[nearest]
         obs *= L.scale  # one multiply normalises every column (see the spec table)
         np.minimum(obs, OBS_CLIP, out=obs)
         np.maximum(obs, -OBS_CLIP, out=obs)
@@ -314,10 +255,3 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
         ]
         return np.clip(np.concatenate(parts), -OBS_CLIP, OBS_CLIP).astype(np.float32)
 
-
-def _as_slice(adr: np.ndarray) -> slice:
-    """The (n, 2) address array as one slice; the MJCF attaches joints in order."""
-    flat = adr.ravel()
-    if not np.array_equal(flat, np.arange(flat[0], flat[0] + len(flat))):
-        raise RuntimeError("point-mass joints are not contiguous in qpos; attach robots before anything with joints")
-    return slice(int(flat[0]), int(flat[0]) + len(flat))
