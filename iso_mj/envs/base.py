@@ -11,8 +11,15 @@ composer tasks and MPE's scenarios:
     state()                 the global state vector
 
 This base does everything else once for all worlds: action validation (a bad action
-raises before the world is touched), stepping with `mj_step(nstep=frame_skip)`,
+raises before the world is touched; see Actions below), stepping with `mj_step(nstep=frame_skip)`,
 the agent list, truncation, the PettingZoo dicts, and rendering.
+
+Actions, in every world: `step(actions)` takes a dict with one valid action for each agent in
+`agents`. Actions for robots that have already left play (in `possible_agents`, no longer
+in `agents`) are ignored, values unchecked, as PettingZoo's own parallel envs do: a
+trainer that keeps a fixed group of robots (TorchRL's `PettingZooWrapper`) may send one for
+every robot. A name that is no robot of this env, a robot in play left out, or a value
+outside the robot's action space is a ValueError naming it, raised before anything moves.
 
 Rendering, as PettingZoo's envs: `metadata["render_modes"] == ["rgb_array"]` (and
 `render_fps`, one frame per env step), `Env(config, render_mode="rgb_array")` (or
@@ -257,7 +264,7 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
 
     def _validate_actions(self, actions: Mapping[str, Any]) -> np.ndarray:
         """One array of actions for all n robots (zeros for those out of play), or ValueError
-        before anything moves."""
+        before anything moves. Entries for robots already out of play are dropped unread."""
         if type(actions) is not dict and not isinstance(actions, Mapping):  # the fast path first
             raise ValueError(f"{self.name}: actions must be a dict agent -> action, got {type(actions).__name__}")
         agents = self.agents
@@ -265,13 +272,10 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
             stacked = [actions[a] for a in agents]
         except KeyError:
             stacked = None
-        if stacked is None or len(actions) != len(agents):
-            unknown = sorted(map(str, set(actions) - set(agents)))
-            missing = [a for a in agents if a not in actions]
-            raise ValueError(
-                f"{self.name}: actions must name exactly the agents in play {agents}; "
-                f"unknown or out of play: {unknown}, missing: {missing}"
-            )
+        # More entries than agents in play is fine when the others are robots out of play
+        # (checked only then: the fast path pays nothing for it).
+        if stacked is None or (len(actions) != len(agents) and not all(a in self._index for a in actions)):
+            raise action_names_error(self.name, actions, agents, self.possible_agents)
         space = self._example_space
         try:
             values = np.asarray(stacked)
@@ -313,6 +317,17 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
         except (ValueError, TypeError):
             return False
         return self._all_ok(value[None], 1) if value.dtype != object else False
+
+
+def action_names_error(where: str, actions: Mapping[str, Any], agents: list[str], possible: list[str]) -> ValueError:
+    """The error for an action dict that leaves out an agent in play or names no robot of the
+    env (entries for robots out of play are allowed, and ignored)."""
+    unknown = sorted(map(str, set(actions) - set(possible)))
+    missing = [a for a in agents if a not in actions]
+    return ValueError(
+        f"{where}: actions must name every agent in play {agents}, and only robots of this env "
+        f"(possible_agents); unknown: {unknown}, missing: {missing}"
+    )
 
 
 def _uniform_bounds(space: gymnasium.Space) -> tuple[float, float] | None:

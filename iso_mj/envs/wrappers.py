@@ -28,6 +28,8 @@ import numpy as np
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import BaseParallelWrapper
 
+from iso_mj.envs.base import action_names_error
+
 
 def _env_name(env: ParallelEnv) -> str:
     return str(getattr(env.unwrapped, "name", type(env.unwrapped).__name__))
@@ -141,14 +143,10 @@ class DiscretiseActions(BaseParallelWrapper):
         name = f"{_env_name(self)} (DiscretiseActions k={self.k})"
         if not isinstance(actions, Mapping):
             raise ValueError(f"{name}: actions must be a dict agent -> action, got {type(actions).__name__}")
-        agents = list(self.env.agents)
-        if len(actions) != len(agents) or any(a not in actions for a in agents):
-            unknown = sorted(map(str, set(actions) - set(agents)))
-            missing = [a for a in agents if a not in actions]
-            raise ValueError(
-                f"{name}: actions must name exactly the agents in play {agents}; "
-                f"unknown or out of play: {unknown}, missing: {missing}"
-            )
+        agents, possible = list(self.env.agents), self.env.possible_agents
+        # As the env base: entries for robots already out of play are ignored, others are errors.
+        if any(a not in actions for a in agents) or (len(actions) != len(agents) and any(a not in possible for a in actions)):
+            raise action_names_error(name, actions, agents, possible)
         try:
             values = np.asarray([actions[a] for a in agents])
         except (ValueError, TypeError):

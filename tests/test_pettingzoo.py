@@ -1,4 +1,5 @@
-"""PettingZoo's rendering conventions on every world: metadata, render_mode, render(), close()."""
+"""PettingZoo's conventions on every world: metadata, render_mode, render(), close(), and actions
+for robots that have left play (ignored, as PettingZoo's own parallel envs do)."""
 
 import warnings
 
@@ -76,3 +77,39 @@ def test_close_frees_the_renderer_and_may_be_called_twice():
     env.reset(seed=0)
     assert env.render().shape == (480, 480, 3)  # a closed env that is reset draws again
     env.close()
+
+
+def _until_one_left_play(env):
+    """Step navigation's heuristic until a robot has reached its target while another is in play."""
+    heuristic = WORLDS["navigation"].heuristic
+    while len(env.agents) == env.n_agents:
+        env.step(heuristic(env))
+    assert 0 < len(env.agents) < env.n_agents
+    return [a for a in env.possible_agents if a not in env.agents]
+
+
+def test_actions_for_robots_out_of_play_are_ignored():
+    env, twin = (make_env("navigation", n_agents=3, seed=0) for _ in range(2))
+    for e in (env, twin):
+        e.reset(seed=3)
+        gone = _until_one_left_play(e)
+    live = {a: 1 for a in env.agents}
+    # Anything goes for a robot that has left: any value, even one outside its action space.
+    env.step(live | {gone[0]: 99})
+    twin.step(live)
+    np.testing.assert_array_equal(env.data.qpos, twin.data.qpos)
+    assert env.agents == twin.agents and env.step_count == twin.step_count
+
+
+def test_unknown_names_missing_robots_and_bad_values_are_still_errors():
+    env = make_env("navigation", n_agents=3, seed=0)
+    env.reset(seed=3)
+    gone = _until_one_left_play(env)
+    qpos, live = env.data.qpos.copy(), {a: 1 for a in env.agents}
+    with pytest.raises(ValueError, match=r"unknown: \['robot_9'\]"):
+        env.step(live | {gone[0]: 0, "robot_9": 0})
+    with pytest.raises(ValueError, match=rf"missing: \['{env.agents[0]}'\]"):
+        env.step({a: 1 for a in env.possible_agents if a != env.agents[0]})
+    with pytest.raises(ValueError, match=rf"action for agent '{env.agents[0]}' is 7"):
+        env.step(live | {env.agents[0]: 7, gone[0]: 0})
+    np.testing.assert_array_equal(env.data.qpos, qpos)  # nothing moved
