@@ -39,6 +39,7 @@ from iso_mj.intent.rules import COLLECTION_INTENTS, CollectionLabeller, Collecti
 from iso_mj.sim import World, sample_separated
 from iso_mj.worlds.collection.physics import PAD_REACH, ROBOT_RADIUS, CollectionPhysics
 from iso_mj.worlds.layout import Block, ObservationLayout, pairwise_offsets, self_distances
+from iso_mj.worlds.rewards import NamedRewards
 
 STOP, FORWARD, BACKWARD, LEFT, RIGHT, GRIP, RELEASE = range(7)
 N_ACTIONS = 7
@@ -71,12 +72,13 @@ def observation_layout(cfg: CollectionConfig) -> ObservationLayout:
     ])
 
 
-class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
+class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
     """See the module docstring for the spec."""
 
     world_name = "collection"
     version = 1
     intents = COLLECTION_INTENTS  # ("Collect", "Transport", "Cooperate", "Explore")
+    reward_term_names = REWARD_TERMS
 
     # ------------------------------------------------------------------ build
 
@@ -151,8 +153,7 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         self._refresh()
         self._best_depot_gap = self._depot_gap().copy()  # each resource's record (coop pays beyond it)
         self._potentials = self.shaping_potentials()
-        self._terms = {term: np.zeros(n) for term in REWARD_TERMS}  # this step's reward by term, per robot
-        self._team_terms = {term: 0.0 for term in REWARD_TERMS}  # their sums over the robots in play
+        self._reset_reward_terms()
 
     # ------------------------------------------------------------------ step hooks
 
@@ -217,12 +218,8 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         terms["approach"] = potentials[0] - self._potentials[0]
         terms["carry"] = potentials[1] - self._potentials[1]
         self._potentials = potentials
-        self._terms = terms
         rewards = terms["step"] + terms["delivery"] + terms["coop"] + terms["approach"] + terms["carry"]
-        live = self._live
-        self._team_terms = {term: float(values[live].sum()) for term, values in terms.items()}
-        for term, value in self._team_terms.items():
-            events[f"return_{term}"] = value
+        self._record_reward_terms(terms, events)
         return StepOutcome(
             rewards=rewards, terminated=np.zeros(n, dtype=bool), success=bool(self.delivered.all()),
             events=events,
@@ -299,12 +296,6 @@ class CollectionEnv(MujocoParallelEnv[CollectionConfig]):
         to_depot = self.resource_positions - self.depot
         self._res_depot_distance = np.hypot(to_depot[:, 0], to_depot[:, 1])
         self._rel, self._dist = pairwise_offsets(self.positions, self._self_distance)  # [i, j] = p_j - p_i
-
-    @property
-    def reward_terms(self) -> dict[str, float]:
-        """The last step's team reward (robots in play) by term (`REWARD_TERMS`); per robot
-        in `infos[agent]["reward_terms"]`."""
-        return dict(self._team_terms)
 
     @property
     def headings(self) -> np.ndarray:

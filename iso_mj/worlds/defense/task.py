@@ -19,6 +19,7 @@
 | Infos | per defender: `position`, `velocity` (2,), `base_distance`, `nearest_intruder` (relative position (2,), zeros when none), `nearest_intruder_velocity` (relative, (2,)), `nearest_intruder_distance` (inf when none), `nearest_distance` (to the nearest other defender, inf when alone), `interceptions` (intruders it touched at their interception this step), `intruders_left` |
 | Intents | Intercept, Patrol, Support, Retreat, Hold: labelled from Tw = 20 step windows (DTW + Ward clustering, `iso_mj.intent.dtw`) over `positions`, `velocities`, `intruder_positions`, `active`; applied online (nearest centroid of the fitted labeller `assets/labellers/defense_v0.npz`) into `infos[agent]["intent"]` |
 | Events | `interceptions`, `joint_interceptions` (two or more defenders engaged), `breaches`, per episode |
+| Reward terms | `reward_term_names` = area (area control: `reward_area`, or `reward_ring` per intruder in the ring), interception, support, breach: `env.reward_terms` has the team's sum of each for the last step (they add up to the team's reward), `env.reward_terms_per_robot()` the (n,) arrays, `env.episode_stats` the team's `return_<term>` |
 
 Bump the version when rewards, observations or dynamics change: results depend on it.
 
@@ -46,6 +47,7 @@ from iso_mj.sim import PlacementError, World, sample_separated
 from iso_mj.worlds.defense.physics import BODY_RADIUS, DefensePhysics
 from iso_mj.worlds.layout import Block
 from iso_mj.worlds.layout import ObservationLayout as Columns
+from iso_mj.worlds.rewards import NamedRewards
 
 OBS_CLIP = 2.0
 LABELLER_FILE = "labellers/defense_v0.npz"
@@ -95,12 +97,13 @@ class ObservationLayout:
         self.flags = flags
 
 
-class DefenseEnv(MujocoParallelEnv[DefenseConfig]):
+class DefenseEnv(NamedRewards, MujocoParallelEnv[DefenseConfig]):
     """See the module docstring for the spec."""
 
     world_name = "defense"
     version = 0
     intents = DEFENSE_INTENTS
+    reward_term_names = ("area", "interception", "support", "breach")
 
     # ------------------------------------------------------------------ build
 
@@ -136,6 +139,7 @@ class DefenseEnv(MujocoParallelEnv[DefenseConfig]):
         self._dodge = (cfg.dodge_gain, cfg.dodge_radius)
         self._zones = (cfg.ring_radius, cfg.base_radius)
         self._area_rewards = np.full(n, cfg.reward_area)
+        self._zeros = np.zeros(n)  # a term that pays nothing this step (never written to)
         return physics.world
 
     def _make_action_space(self) -> gymnasium.spaces.Box:
@@ -193,6 +197,7 @@ class DefenseEnv(MujocoParallelEnv[DefenseConfig]):
         self._ctrl_xy = self._ctrl[: 2 * n].reshape(n, 2)
         self._ctrl_z = self._ctrl[2 * n :].view(np.complex128)
         self._hits = self._no_hits
+        self._reset_reward_terms()
         if self._labeller is not None:
             self._labeller.reset()
         self._refresh()
@@ -225,6 +230,8 @@ class DefenseEnv(MujocoParallelEnv[DefenseConfig]):
     def _after_physics(self) -> StepOutcome:
         self._refresh()
         rewards = self._area_rewards.copy()
+        z = self._zeros
+        terms = {"area": self._area_rewards, "interception": z, "support": z, "breach": z}
         events = {"interceptions": 0.0, "joint_interceptions": 0.0, "breaches": 0.0}
         self._hits = self._no_hits
         touch = self.physics.touching()  # (n, m), None without any intruder contact
@@ -232,7 +239,7 @@ class DefenseEnv(MujocoParallelEnv[DefenseConfig]):
             touch &= self.active
             caught = np.flatnonzero(touch.any(axis=0))
             if len(caught):
-                self._intercept(caught, touch[:, caught], rewards, events)
+                self._intercept(caught, touch[:, caught], rewards, terms, events)
         ring, base = self._zones
         threat = self._base_distance[self._intruders]  # inf out of play
         in_ring = np.count_nonzero(threat < ring)
@@ -240,21 +247,29 @@ class DefenseEnv(MujocoParallelEnv[DefenseConfig]):
         if in_ring:  # only then can an intruder be in the base
             cfg = self.config
             rewards += cfg.reward_ring * in_ring - cfg.reward_area
+            terms["area"] = np.full(self._n, cfg.reward_ring * in_ring)
             breaches = np.count_nonzero(threat < base)
             if breaches:
                 breach = True
                 rewards += cfg.reward_breach
+                terms["breach"] = np.full(self._n, cfg.reward_breach)
                 events["breaches"] = float(breaches)
+        self._record_reward_terms(terms, events)
         success = not breach and self._left == 0
         return StepOutcome(rewards=rewards, terminated=self._never, success=success, failure=breach, events=events)
 
-    def _intercept(self, caught: np.ndarray, touch: np.ndarray, rewards: np.ndarray, events: dict) -> None:
-        """Pay for and park the intruders `caught` (indices), touched by the defenders in `touch` (n, c)."""
+    def _intercept(
+        self, caught: np.ndarray, touch: np.ndarray, rewards: np.ndarray, terms: dict[str, np.ndarray], events: dict
+    ) -> None:
+        """Pay for (into `rewards` and `terms`) and park the intruders `caught` (indices),
+        touched by the defenders in `touch` (n, c)."""
         cfg, n = self.config, self._n
         engaged = touch | (self._dist[:, n + caught] <= cfg.support_radius)
         joint = engaged.sum(axis=0) >= 2
         self._hits = touch.sum(axis=1)
-        rewards += cfg.reward_interception * self._hits + cfg.reward_support * (engaged & joint).sum(axis=1)
+        terms["interception"] = cfg.reward_interception * self._hits
+        terms["support"] = cfg.reward_support * (engaged & joint).sum(axis=1)
+        rewards += terms["interception"] + terms["support"]
         events["interceptions"] = float(len(caught))
         events["joint_interceptions"] = float(joint.sum())
         # Out of play: parked at rest far outside the walls; it drops out of every search.

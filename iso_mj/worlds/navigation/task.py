@@ -15,6 +15,7 @@
 | Truncation | after `max_steps` (200) env steps |
 | Success | every robot has reached its target |
 | Infos | per robot: `position`, `velocity`, `goal` (2,), `nearest_distance` (to the nearest other robot, inf when alone), `reached`, `collisions` (new contacts this step), `intent` (index into `env.intents`) |
+| Reward terms | `reward_term_names` = step, target, collision, progress: `env.reward_terms` has the team's sum of each for the last step (they add up to the team's reward), `env.reward_terms_per_robot()` the (n,) arrays, `env.episode_stats` the team's `return_<term>` |
 | Intents | Navigate, Avoid, Wait, Replan |
 
 Bump the version when rewards, observations or dynamics change: results depend on it.
@@ -33,6 +34,7 @@ from iso_mj.intent.rules import NAVIGATION_INTENTS, NavigationLabeller
 from iso_mj.sim import PlacementError, World, sample_separated
 from iso_mj.worlds.layout import Block, ObservationLayout, pairwise_offsets, self_distances
 from iso_mj.worlds.navigation.physics import ROBOT_RADIUS, NavigationPhysics
+from iso_mj.worlds.rewards import NamedRewards
 
 # Velocity directions of the five discrete actions: stay, +x, -x, +y, -y.
 MOVES = np.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
@@ -58,12 +60,13 @@ def observation_layout(cfg: NavigationConfig) -> ObservationLayout:
     ])
 
 
-class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
+class NavigationEnv(NamedRewards, MujocoParallelEnv[NavigationConfig]):
     """See the module docstring for the spec."""
 
     world_name = "navigation"
     version = 0
     intents = NAVIGATION_INTENTS
+    reward_term_names = ("step", "target", "collision", "progress")
 
     # ------------------------------------------------------------------ build
 
@@ -82,6 +85,7 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
         self._commands = MOVES * cfg.max_speed
         self._no_contacts = np.zeros(n, dtype=np.int64)
         self._step_rewards = np.full(n, cfg.reward_step)
+        self._zeros = np.zeros(n)  # a term that pays nothing this step (never written to)
         return physics.world
 
     def _make_action_space(self) -> gymnasium.spaces.Discrete:
@@ -116,6 +120,7 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
         self._onsets.reset()
         self._new_contacts = self._no_contacts
         self._labeller.reset()
+        self._reset_reward_terms()
         self._refresh()
         self._prev_goal_distance = self._goal_distance
 
@@ -176,17 +181,22 @@ class NavigationEnv(MujocoParallelEnv[NavigationConfig]):
         arrived &= self._live
         arrived &= ~self.reached
         self.reached |= arrived
-        rewards = self._step_rewards + cfg.reward_target * arrived
+        terms = {"step": self._step_rewards, "target": cfg.reward_target * arrived, "collision": self._zeros,
+                 "progress": self._zeros}
+        rewards = terms["step"] + terms["target"]
         if cfg.reward_progress:
-            rewards += cfg.reward_progress * (self._prev_goal_distance - self._goal_distance) * self._live
+            terms["progress"] = cfg.reward_progress * (self._prev_goal_distance - self._goal_distance) * self._live
+            rewards += terms["progress"]
         self._prev_goal_distance = self._goal_distance
         events = {"targets_reached": float(arrived.sum()), "collisions": 0.0}
         if new is None:
             self._new_contacts = self._no_contacts
         else:
             self._new_contacts = new.sum(axis=1)
-            rewards += cfg.reward_collision * self._new_contacts
+            terms["collision"] = cfg.reward_collision * self._new_contacts
+            rewards += terms["collision"]
             events["collisions"] = float((new[self._live] * self.physics.collision_weight).sum())
+        self._record_reward_terms(terms, events)
         return StepOutcome(rewards=rewards, terminated=arrived, success=bool(self.reached.all()), events=events)
 
     def _refresh(self) -> None:

@@ -1,0 +1,71 @@
+"""The registry is the one place that names a world, and what it holds is the worlds' own
+word: reward terms that add up to the reward, event keys the world emits, versions."""
+
+import numpy as np
+import pytest
+
+from iso_mj.worlds import WORLDS, make_env
+from iso_mj.worlds.rewards import RETURN_PREFIX
+
+
+def _shaping_on(world: str) -> dict[str, float]:
+    """Every optional reward term of the world's config (a `reward_*` field that is 0 by
+    default: navigation's progress, collection's approach and carry) switched on."""
+    fields = WORLDS[world].config_class.model_fields
+    return {name: 0.5 for name, f in fields.items() if name.startswith("reward_") and f.default == 0}
+
+
+@pytest.mark.parametrize("world", sorted(WORLDS))
+def test_the_named_reward_terms_add_up_to_the_reward_with_shaping_on(world):
+    spec = WORLDS[world]
+    shaping = _shaping_on(world)
+    env = make_env(world, n_agents=3, max_steps=150, **shaping)
+    assert spec.reward_term_names, f"{world} names no reward terms"
+    policy = spec.heuristic  # scripted, so that shaped terms (a carry, say) come up at all
+    obs, _ = env.reset(seed=1)
+    paid = dict.fromkeys(spec.reward_term_names, 0.0)
+    total, nonzero = 0.0, set()
+    while env.agents:
+        _, rewards, _, _, _ = env.step(policy(env))
+        terms = env.reward_terms
+        assert tuple(terms) == spec.reward_term_names
+        assert sum(terms.values()) == pytest.approx(sum(rewards.values()), abs=1e-9)
+        per_robot = env.reward_terms_per_robot()
+        for agent, value in rewards.items():
+            i = env.possible_agents.index(agent)
+            assert sum(v[i] for v in per_robot.values()) == pytest.approx(value, abs=1e-9)
+        for term, value in terms.items():
+            paid[term] += value
+            if value:
+                nonzero.add(term)
+        total += sum(rewards.values())
+    stats = env.episode_stats
+    for term in spec.reward_term_names:
+        assert stats[RETURN_PREFIX + term] == pytest.approx(paid[term], abs=1e-9)
+    assert sum(stats[RETURN_PREFIX + t] for t in spec.reward_term_names) == pytest.approx(stats["return"], abs=1e-6)
+    assert stats["return"] == pytest.approx(total, abs=1e-9)
+    for name in shaping:  # a switched-on shaping term really paid something
+        term = name.removeprefix("reward_")
+        if term in spec.reward_term_names:
+            assert term in nonzero, f"{world}: {term} paid nothing with {name} = 0.5"
+
+
+@pytest.mark.parametrize("world", sorted(WORLDS))
+def test_the_event_info_keys_are_counters_and_infos_the_world_emits(world):
+    """Every entry of the spec's event_info_keys names an episode counter the world counts
+    and a per-robot info key it reports (issue 16: `grips`, `deliveries` and `intercepting`
+    named things no world emitted)."""
+    spec = WORLDS[world]
+    env = make_env(world, n_agents=3, max_steps=5)
+    _, infos = env.reset(seed=0)
+    _, _, _, _, infos = env.step({a: env.action_space(a).sample() for a in env.agents})
+    for counter, key in spec.event_info_keys.items():
+        assert counter in env.episode_stats, f"{world}: counter {counter!r} not in episode_stats {sorted(env.episode_stats)}"
+        for agent, info in infos.items():
+            assert key in info, f"{world}: info key {key!r} not in {agent}'s infos {sorted(info)}"
+
+
+def test_versions_and_ids_come_from_the_env_classes():
+    for name, spec in WORLDS.items():
+        assert spec.name == name == spec.env_class.world_name
+        assert spec.id == f"{name}_v{spec.env_class.version}" == make_env(name, n_agents=1).name
