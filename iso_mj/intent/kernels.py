@@ -169,3 +169,69 @@ def nearest_centroids(
                 if d < best or (d == best and c < chosen):
                     best, chosen = d, c
             out[e, i] = chosen
+
+
+@numba.njit(cache=True, nogil=True)
+def navigation_labels_kernel(
+    pos: np.ndarray,
+    vel: np.ndarray,
+    goal: np.ndarray,
+    alive: np.ndarray,
+    head: np.ndarray,
+    head_ok: np.ndarray,
+    still: np.ndarray,
+    ptr: int,
+    stop_speed: float,
+    cos_target: float,
+    cos_replan: float,
+    d_safe: float,
+    wait_steps: int,
+    tiny: float,
+    out: np.ndarray,
+) -> int:
+    """One step of `rules.NavigationLabeller` for all robots: labels into `out` (n,), the
+    heading ring `head` (H, n, 2) / `head_ok` (H, n) and stationary counters `still` (n,)
+    updated in place; returns the ring's next slot.
+
+    The operations are those of the numpy version on complex numbers, written out: a norm
+    is `hypot` (numpy's complex abs), a unit vector is v * (1 / |v|) (numpy's complex
+    division by a real), a dot product is the real part of u * conj(g).
+    """
+    n, H = pos.shape[0], head.shape[0]
+    for i in range(n):
+        vx, vy = vel[i, 0], vel[i, 1]
+        speed = np.hypot(vx, vy)
+        moving = speed >= stop_speed and alive[i]
+        scale = 1.0 / max(speed, tiny)
+        ux, uy = vx * scale, vy * scale
+        gx, gy = goal[i, 0] - pos[i, 0], goal[i, 1] - pos[i, 1]
+        off_path = ux * gx + uy * gy <= cos_target * np.hypot(gx, gy)
+        still[i] = still[i] + 1 if (alive[i] and not moving) else 0
+        near = False
+        for j in range(n):
+            if j != i and alive[j] and np.hypot(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1]) < d_safe:
+                near = True
+                break
+        replan = False
+        if moving:
+            for h in range(H):
+                if head_ok[h, i] and head[h, i, 0] * ux + head[h, i, 1] * uy < cos_replan:
+                    replan = True
+                    break
+        # Record this heading; a dead robot forgets its whole history.
+        head[ptr, i, 0], head[ptr, i, 1] = ux, uy
+        head_ok[ptr, i] = moving
+        if not alive[i]:
+            for h in range(H):
+                head_ok[h, i] = False
+        label = 0  # Navigate, also the fallback; then higher priorities overwrite
+        if replan:
+            label = 3  # Replan
+        if near and off_path and moving:
+            label = 1  # Avoid
+        if still[i] > wait_steps:
+            label = 2  # Wait
+        if not alive[i]:
+            label = -1
+        out[i] = label
+    return (ptr + 1) % H

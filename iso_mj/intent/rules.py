@@ -42,11 +42,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from iso_mj.intent.kernels import navigation_labels_kernel
+
 NO_LABEL = -1
 """Label of a robot that is not alive at that step."""
 
 NAVIGATION_INTENTS: tuple[str, ...] = ("Navigate", "Avoid", "Wait", "Replan")
-NAVIGATE, AVOID, WAIT, REPLAN = range(4)
+NAVIGATE, AVOID, WAIT, REPLAN = range(4)  # kernels.navigation_labels_kernel writes these numbers
 
 COLLECTION_INTENTS: tuple[str, ...] = ("Collect", "Transport", "Cooperate", "Explore")
 COLLECT, TRANSPORT, COOPERATE, EXPLORE = range(4)
@@ -312,21 +314,13 @@ def _complex(xy: np.ndarray) -> np.ndarray:
     return xy.view(np.complex128)[..., 0]
 
 
-def _as_complex(xy: np.ndarray) -> np.ndarray:
-    """(n, 2) float array -> (n,) complex x + iy, a view when the layout allows."""
-    if not (isinstance(xy, np.ndarray) and xy.dtype == np.float64 and xy.flags.c_contiguous):
-        xy = np.ascontiguousarray(xy, dtype=np.float64)
-    if xy.ndim != 2 or xy.shape[1] != 2:
-        raise ValueError(f"expected an (n, 2) array, got shape {xy.shape}")
-    return xy.view(np.complex128)[:, 0]
-
-
 class NavigationLabeller:
     """Online navigation labeller: one ``step`` per env step, all agents at once.
 
     Keeps a ring buffer of the last H - 1 unit headings and a stationary-step
-    counter per robot. Equal to ``label_navigation`` on
-    the same data.
+    counter per robot. Equal to ``label_navigation`` on the same data. The step is
+    one compiled loop over robots (``kernels.navigation_labels_kernel``), since it
+    runs inside ``env.step``: a few microseconds instead of a few dozen numpy calls.
     """
 
     def __init__(self, n_agents: int, params: NavigationParams = NavigationParams()) -> None:
@@ -334,20 +328,13 @@ class NavigationLabeller:
             raise ValueError(f"n_agents must be >= 1, got {n_agents}")
         self.n_agents = n_agents
         self.params = params
-        # Planar vectors are held as complex numbers (x + iy): one array op then
-        # does a 2-D dot product or norm, which keeps the step at a few dozen
-        # numpy calls.
-        self._head = np.zeros((params.horizon - 1, n_agents), dtype=complex)
+        self._head = np.zeros((params.horizon - 1, n_agents, 2))
         self._head_ok = np.zeros((params.horizon - 1, n_agents), dtype=bool)
         self._still = np.zeros(n_agents, dtype=np.int64)
         self._ptr = 0
-        self._others = ~np.eye(n_agents, dtype=bool)
-        # Constants read by every step, so not looked up on the dataclass.
-        self._stop = params.stop_speed
-        self._cos_t = params.cos_target
-        self._cos_r = params.cos_replan
-        self._d_safe = params.d_safe
-        self._wait_steps = params.wait_steps
+        self._all_alive = np.ones(n_agents, dtype=bool)
+        self._constants = (params.stop_speed, params.cos_target, params.cos_replan, params.d_safe,
+                           params.wait_steps, _TINY)
 
     def reset(self) -> None:
         """Forget all history (call at env.reset)."""
@@ -367,48 +354,16 @@ class NavigationLabeller:
         pos, vel, goal: (n, 2); alive: (n,) bool or None (all alive).
         Returns (n,) int64 indices into NAVIGATION_INTENTS, NO_LABEL if dead.
         """
-        z = _as_complex(pos)
-        v = _as_complex(vel)
-        g = _as_complex(goal) - z
-
-        speed = np.abs(v)
-        moving = speed >= self._stop
-        if alive is not None:
-            alive = np.asarray(alive, dtype=bool)
-            moving &= alive
-        unit = v / np.maximum(speed, _TINY)
-        # cos(v, g) > c  <=>  Re(u conj(g)) > c |g|, no division by |g|.
-        off_path = (unit * g.conj()).real <= self._cos_t * np.abs(g)
-
-        still = self._still
-        still += 1
-        still *= ~moving if alive is None else (alive & ~moving)
-
-        close = np.abs(z[:, None] - z) < self._d_safe
-        close &= self._others if alive is None else (self._others & alive)
-        near = close.any(axis=1)
-
-        turned = (self._head * unit.conj()).real < self._cos_r
-        turned &= self._head_ok
-        replan = turned.any(axis=0) & moving
-
-        # Record this heading; a dead robot forgets its whole history.
-        ptr = self._ptr
-        self._head[ptr] = unit
-        self._head_ok[ptr] = moving
-        if alive is not None:
-            self._head_ok[:, ~alive] = False
-        self._ptr = (ptr + 1) % len(self._head)
-
-        # Navigate (also the fallback) first, then higher priorities overwrite.
-        label = np.full(self.n_agents, NAVIGATE, dtype=np.int64)
-        label[replan] = REPLAN
-        near &= off_path
-        near &= moving
-        label[near] = AVOID
-        label[still > self._wait_steps] = WAIT
-        if alive is not None:
-            label[~alive] = NO_LABEL
+        n = self.n_agents
+        arrays = [np.asarray(a, dtype=np.float64) for a in (pos, vel, goal)]
+        for a in arrays:
+            if a.shape != (n, 2):
+                raise ValueError(f"expected an ({n}, 2) array, got shape {a.shape}")
+        alive = self._all_alive if alive is None else np.asarray(alive, dtype=bool)
+        label = np.empty(n, dtype=np.int64)
+        self._ptr = navigation_labels_kernel(
+            *arrays, alive, self._head, self._head_ok, self._still, self._ptr, *self._constants, label
+        )
         return label
 
 
