@@ -202,10 +202,10 @@ def labels_stats(
     import json
 
     from iso_mj.intent.dataset import DatasetError, load_dataset
-    from iso_mj.intent.quality import dataset_quality
+    from iso_mj.worlds import label_quality
 
     try:
-        q = dataset_quality(load_dataset(file), max_windows=max_windows, seed=seed)
+        q = label_quality(load_dataset(file), max_windows=max_windows, seed=seed)
     except (DatasetError, ValueError, OSError) as error:
         _fail(error)
     if as_json:

@@ -9,15 +9,11 @@ from iso_mj import make_env
 from iso_mj.worlds.navigation.heuristic import navigation_heuristic
 from iso_mj.intent.dataset import LabelledDataset, collect_dataset, save_dataset
 from iso_mj.intent.dtw import DEFENSE_INTENTS, name_windows, sliding_windows
-from iso_mj.intent.quality import (
-    cluster_agreement,
-    collection_trajectory,
-    dataset_quality,
-    defense_dataset_features,
-    hungarian_mapping,
-    label_agreement,
-)
+from iso_mj.intent.quality import cluster_agreement, hungarian_mapping, label_agreement
 from iso_mj.intent.rules import COLLECTION_INTENTS, NAVIGATE, label_collection
+from iso_mj.worlds import label_quality as dataset_quality  # the world's binding, looked up by ds.meta["world"]
+from iso_mj.worlds.collection.labels import collection_trajectory
+from iso_mj.worlds.defense.labels import defense_dataset_features
 
 
 @pytest.fixture(scope="module")

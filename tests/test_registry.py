@@ -6,6 +6,7 @@ import pytest
 
 from iso_mj.worlds import WORLDS, make_env
 from iso_mj.worlds.rewards import RETURN_PREFIX
+from iso_mj.worlds.spec import info_value
 
 
 def _shaping_on(world: str) -> dict[str, float]:
@@ -62,10 +63,40 @@ def test_the_event_info_keys_are_counters_and_infos_the_world_emits(world):
     for counter, key in spec.event_info_keys.items():
         assert counter in env.episode_stats, f"{world}: counter {counter!r} not in episode_stats {sorted(env.episode_stats)}"
         for agent, info in infos.items():
-            assert key in info, f"{world}: info key {key!r} not in {agent}'s infos {sorted(info)}"
+            assert info_value(info, key) is not None, f"{world}: info key {key!r} not in {agent}'s infos {sorted(info)}"
 
 
 def test_versions_and_ids_come_from_the_env_classes():
     for name, spec in WORLDS.items():
         assert spec.name == name == spec.env_class.world_name
         assert spec.id == f"{name}_v{spec.env_class.version}" == make_env(name, n_agents=1).name
+
+
+@pytest.mark.parametrize("world", sorted(WORLDS))
+def test_viz_logs_the_worlds_own_reward_terms_and_they_add_up(tmp_path, monkeypatch, world):
+    """Issue 16: viz re-derived navigation's reward without reward_progress, so the logged
+    terms did not add up with shaping on. Now it logs the world's own terms."""
+    from iso_mj.viz import rerun as viz
+
+    monkeypatch.setenv("RERUN", "on")
+    spec = WORLDS[world]
+    env = make_env(world, n_agents=3, max_steps=40, seed=0, **_shaping_on(world))
+    path = tmp_path / f"{world}.rrd"
+    with viz.ReplayRecorder(path, env) as recorder:
+        viz.record_episodes(recorder, env, spec.heuristic, episodes=1, seed=0)
+    chunks = viz.read_replay(path)
+
+    def rows(entity: str) -> dict[int, float]:
+        out = {}
+        for chunk in chunks[entity]:
+            batch = chunk.to_record_batch()
+            for step, value in zip(batch.column("step").to_pylist(), batch.column("Scalars:scalars").to_pylist()):
+                out[step] = value[0]
+        return out
+
+    team = rows("/reward/team")
+    terms = {term: rows(f"/reward/{term}") for term in spec.reward_term_names}
+    assert len(team) == 40
+    for step, value in team.items():
+        assert sum(t[step] for t in terms.values()) == pytest.approx(value, abs=1e-4), step
+    assert not any(e.startswith("/reward/return_") for e in chunks)

@@ -33,7 +33,7 @@ from iso_mj.worlds.defense.heuristic import defense_heuristic
 from iso_mj.worlds.scripted import random_policy
 from iso_mj.intent.dataset import collect_dataset
 from iso_mj.intent.dtw import DEFENSE_INTENTS, DefenseClusterLabeller, DefenseParams, name_windows, sliding_windows
-from iso_mj.intent.quality import defense_dataset_features
+from iso_mj.worlds.defense.labels import defense_dataset_features
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = ROOT / "assets" / "labellers" / "defense_v0.npz"

@@ -60,27 +60,15 @@ import rerun as rr
 import trimesh
 
 from iso_mj.experiment.evaluation import reset_episode
+from iso_mj.worlds import WORLDS, WorldSpec
+from iso_mj.worlds.rewards import RETURN_PREFIX
+from iso_mj.worlds.spec import info_value
 
 # Intent class colours (RGB), in the order of a world's intent names.
 INTENT_COLOURS = (
     (66, 133, 244), (234, 67, 53), (251, 188, 5), (52, 168, 83), (171, 71, 188), (0, 172, 193),
 )
 TRAIL_LENGTH = 30
-# Extra point sets read from env attributes (first one present wins): entity name -> attributes.
-POINT_ATTRIBUTES: dict[str, tuple[str, ...]] = {
-    "targets": ("goals", "targets", "target_positions"),
-    "resources": ("resource_positions",),
-    "intruders": ("intruder_positions",),
-    "depot": ("depot_position", "depot"),
-}
-# Per-robot info keys that say which robots an event is about (numbers > 0, or flags that turn on).
-EVENT_INFO_KEYS: dict[str, str] = {
-    "collisions": "collisions",
-    "targets_reached": "reached",
-    "grips": "gripping",
-    "deliveries": "delivered",
-    "interceptions": "intercepting",
-}
 _EPISODE_STAT_TOTALS = ("return", "success", "failure")
 _PLANE_HALF_EXTENT = 50.0  # a MuJoCo plane of size 0 is infinite; draw it this large
 
@@ -395,11 +383,11 @@ class ReplayRecorder:
         self._trail = []
         self._last_stats = dict(getattr(env, "episode_stats", {}) or {})
         self._prev_infos = infos or {}
+        spec = world_spec(env)
         self._point_sources = [
             (name, attribute)
-            for name, attributes in POINT_ATTRIBUTES.items()
-            for attribute in [next((a for a in attributes if _is_points(getattr(env, a, None))), None)]
-            if attribute is not None
+            for name, attribute in (spec.viz_points.items() if spec is not None else ())
+            if _is_points(getattr(env, attribute, None))
         ]
         self._frame(env)
 
@@ -468,17 +456,20 @@ class ReplayRecorder:
 
     def _events(self, env: Any, infos: Mapping[str, Mapping[str, Any]]) -> None:
         """Events of this step: increments of the env's episode counters (collisions, grips, ...),
-        with the robots they concern where the infos say (EVENT_INFO_KEYS)."""
+        with the robots they concern where the infos say (the world spec's event_info_keys).
+        The terms' returns (`return_<term>`) are reward, not events: logged as reward/<term>."""
         prev, self._prev_infos = self._prev_infos, infos
         stats = getattr(env, "episode_stats", None)
         if not stats:
             return
         last, self._last_stats = self._last_stats, dict(stats)
+        spec = world_spec(env)
+        keys = spec.event_info_keys if spec is not None else {}
         for name, value in stats.items():
             delta = value - last.get(name, 0.0)
-            if delta <= 0 or name in _EPISODE_STAT_TOTALS:
+            if delta <= 0 or name in _EPISODE_STAT_TOTALS or name.startswith(RETURN_PREFIX):
                 continue
-            key = EVENT_INFO_KEYS.get(name)
+            key = keys.get(name)
             robots = _event_robots(key, infos, prev) if key else []
             who = f" ({', '.join(robots)})" if robots else ""
             self._event_text.append((self.step, self.episode, f"{name} +{delta:g}{who}"))
@@ -707,47 +698,33 @@ class ReplayRecorder:
 # --------------------------------------------------------------------------- world hooks
 
 
-def reward_terms(env: Any, infos: Mapping[str, Mapping[str, Any]]) -> dict[str, float]:
-    """This step's team reward split into named terms, where the world can say.
+def world_spec(env: Any) -> WorldSpec | None:
+    """The registry's spec of the world `env` (or the env a wrapper wraps) runs, or None
+    for an env no registered world owns."""
+    inner = getattr(env, "unwrapped", env)
+    spec = WORLDS.get(getattr(inner, "world_name", ""))
+    return spec if spec is not None and isinstance(inner, spec.env_class) else None
 
-    An env may report them itself (`env.reward_terms`, a dict of floats for the last step);
-    otherwise a per-world hook in REWARD_TERM_HOOKS rebuilds them from the infos and config.
-    """
+
+def reward_terms(env: Any, infos: Mapping[str, Mapping[str, Any]] | None = None) -> dict[str, float]:
+    """This step's team reward by the world's own named terms (`env.reward_terms`, see
+    iso_mj.worlds.rewards): they add up to the team's reward. {} for an env without them."""
     terms = getattr(env, "reward_terms", None)
     if isinstance(terms, Mapping):
         return {str(k): float(v) for k, v in terms.items()}
-    hook = REWARD_TERM_HOOKS.get(getattr(env, "world_name", ""))
-    return hook(env, infos) if hook else {}
-
-
-def _navigation_terms(env: Any, infos: Mapping[str, Mapping[str, Any]]) -> dict[str, float]:
-    # The infos are those of the robots in play at this step; one that reached its target
-    # leaves play on that very step, so every `reached` among them is new.
-    cfg = env.config
-    collisions = sum(float(info.get("collisions", 0)) for info in infos.values())
-    arrived = sum(1 for info in infos.values() if info.get("reached"))
-    return {
-        "collision": cfg.reward_collision * collisions,
-        "target": cfg.reward_target * arrived,
-        "step": cfg.reward_step * len(infos),
-    }
-
-
-REWARD_TERM_HOOKS: dict[str, Callable[[Any, Mapping[str, Mapping[str, Any]]], dict[str, float]]] = {
-    "navigation": _navigation_terms,
-}
+    return {}
 
 
 def _event_robots(key: str, infos: Mapping[str, Mapping[str, Any]], prev: Mapping[str, Mapping[str, Any]]) -> list[str]:
     """The robots an event is about: info[key] > 0 for counts, a flag that turned on since the
-    previous step for booleans."""
+    previous step for booleans (a dotted key reads into nested dicts: reward_terms.delivery)."""
     robots = []
     for agent, info in infos.items():
-        value = info.get(key)
+        value = info_value(info, key)
         if value is None:
             continue
         if isinstance(value, (bool, np.bool_)):
-            if value and not prev.get(agent, {}).get(key, False):
+            if value and not info_value(prev.get(agent, {}), key):
                 robots.append(agent)
         elif np.ndim(value) == 0 and value > 0:
             robots.append(agent)
@@ -795,30 +772,6 @@ def true_intents(env: Any, infos: Mapping[str, Mapping[str, Any]], labeller: Any
     return None if labeller is None else labeller(env, infos)
 
 
-def navigation_labeller(env: Any) -> Callable[[Any, Mapping], np.ndarray] | None:
-    """The online rule labeller of navigation (paper 3.2.4), for envs whose infos carry no intent."""
-    try:
-        from iso_mj.intent.rules import NavigationLabeller
-    except ImportError:
-        return None
-    labeller = NavigationLabeller(env.n_agents)
-    last = {"step": 0}
-
-    def label(e: Any, infos: Mapping) -> np.ndarray:
-        if e.step_count <= last["step"]:
-            labeller.reset()
-        last["step"] = e.step_count
-        in_play = np.array([a in infos for a in e.possible_agents])  # those stepped, this step
-        return labeller.step(e.positions, e.velocities, e.goals, in_play)
-
-    return label
-
-
-LABELLERS: dict[str, Callable[[Any], Callable[[Any, Mapping], np.ndarray] | None]] = {
-    "navigation": navigation_labeller,
-}
-
-
 def record_episodes(
     recorder: ReplayRecorder,
     env: Any,
@@ -834,7 +787,7 @@ def record_episodes(
 
     `policy`: a scripted ``policy(env) -> dict`` or a batch policy (a trained checkpoint).
     With `intents`, each step's true intent labels go in too (the env's infos, or the world's
-    online labeller from LABELLERS), and the predicted distributions of a policy that has them
+    online labeller of its spec's label binding), and the predicted distributions of a policy that has them
     (a checkpoint's `intent_probs`, or a scripted policy's `last_intent_probs`). Returns each
     episode's `env.episode_stats`.
     """
@@ -842,7 +795,8 @@ def record_episodes(
 
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    make_labeller = LABELLERS.get(getattr(env, "world_name", ""))
+    spec = world_spec(env)
+    make_labeller = spec.labels.online if (spec is not None and spec.labels is not None) else None
     labeller = make_labeller(env) if (intents and make_labeller) else None
     batch = is_batch_policy(policy)
     out: list[dict] = []

@@ -15,6 +15,8 @@ import yaml
 
 from iso_mj.config import ConfigError, WorldConfig, load_world_config, validate
 from iso_mj.envs.base import MujocoParallelEnv
+from iso_mj.intent.dataset import LabelledDataset
+from iso_mj.intent.quality import dataset_quality
 from iso_mj.resources import scenario_yaml
 from iso_mj.worlds import collection, defense, navigation
 from iso_mj.worlds.spec import WorldSpec
@@ -101,3 +103,12 @@ def make_env(name: str, *, render_mode: str | None = None, **overrides: Any) -> 
     if version and int(version) != s.version:
         raise ConfigError(f"{name!r}: this release has {s.id} (results depend on the version)")
     return s.env_class(_config(s.name, s.config_class, overrides), render_mode=render_mode)
+
+
+def label_quality(ds: LabelledDataset, *, max_windows: int = 1500, seed: int = 0) -> dict[str, Any]:
+    """The paper's Table 2 of a labelled data set (iso_mj.intent.quality.dataset_quality),
+    checked with the labeller binding of the data set's world (`ds.meta["world"]`); an
+    unregistered world, or one without labels, gets the counts and says why the rest is
+    unavailable."""
+    s = WORLDS.get(str(ds.meta.get("world", "")))
+    return dataset_quality(ds, s.labels if s is not None else None, max_windows=max_windows, seed=seed)

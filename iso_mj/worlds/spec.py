@@ -8,37 +8,14 @@ lists the specs, one line each. Nothing outside the folder and that line names a
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Callable, Mapping
+from typing import Callable, Mapping
 
-if TYPE_CHECKING:
-    from iso_mj.config import WorldConfig
-    from iso_mj.envs.base import MujocoParallelEnv
-    from iso_mj.intent.dataset import LabelledDataset
+from iso_mj.config import WorldConfig
+from iso_mj.envs.base import MujocoParallelEnv
+from iso_mj.intent.quality import LabelBinding
 
-Policy = Callable[["MujocoParallelEnv"], dict]
+Policy = Callable[[MujocoParallelEnv], dict]
 """A scripted policy: ``policy(env) -> {agent: action}`` for the agents in play."""
-
-QualityFn = Callable[["LabelledDataset", int, int], "tuple[dict[str, Any], dict[str, Any]]"]
-"""``quality(ds, max_windows, seed) -> (auto_check section, agreement section)`` of a labelled
-data set of the world (see iso_mj.intent.quality.dataset_quality)."""
-
-OnlineLabeller = Callable[["MujocoParallelEnv", Mapping[str, Any]], Any]
-"""``label(env, infos) -> (n,) intent indices`` for this step, for an env whose infos carry none."""
-
-
-@dataclass(frozen=True)
-class LabelBinding:
-    """How a world's intention labels are checked and, where the env does not label, made.
-
-    intents: the labeller's intent names (a data set's must match them).
-    quality: the auto-check and second-labeller agreement of a labelled data set.
-    online: ``online(env)`` -> an OnlineLabeller for viz when the env's infos have no
-        "intent" (intent_labels off), or None where the world has no such labeller.
-    """
-
-    intents: tuple[str, ...]
-    quality: QualityFn | None = None
-    online: Callable[["MujocoParallelEnv"], OnlineLabeller | None] | None = None
 
 
 @dataclass(frozen=True)
@@ -48,7 +25,8 @@ class WorldSpec:
     name: the registry key (`make_env(name)`, `iso-mj env <name>`, scenarios/<name>.yaml).
     env_class, config_class: the ParallelEnv and its pydantic config.
     heuristic: the scripted reference policy, or None.
-    labels: the labeller binding (LabelBinding), or None for a world without intents.
+    labels: the labeller binding (iso_mj.intent.quality.LabelBinding: auto-check, second
+        labeller, online labeller), or None for a world without intents.
     event_info_keys: episode-stat counter -> the per-robot info key that says which robots
         an event concerns (a count > 0, or a flag that turned on); viz marks them.
     viz_points: Rerun entity name -> env attribute holding positions ((2,), (k, 2) or
@@ -58,8 +36,8 @@ class WorldSpec:
     """
 
     name: str
-    env_class: type["MujocoParallelEnv"]
-    config_class: type["WorldConfig"]
+    env_class: type[MujocoParallelEnv]
+    config_class: type[WorldConfig]
     heuristic: Policy | None = None
     labels: LabelBinding | None = None
     event_info_keys: Mapping[str, str] = field(default_factory=dict)
@@ -81,3 +59,14 @@ class WorldSpec:
     @property
     def intents(self) -> tuple[str, ...]:
         return tuple(self.env_class.intents)
+
+
+def info_value(info: Mapping[str, object], key: str) -> object:
+    """`info[key]`, where a dotted key reads into nested dicts (`reward_terms.delivery`);
+    None when absent."""
+    value: object = info
+    for part in key.split("."):
+        if not isinstance(value, Mapping) or part not in value:
+            return None
+        value = value[part]
+    return value

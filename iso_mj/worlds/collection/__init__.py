@@ -2,6 +2,7 @@
 
 from iso_mj.config import CollectionConfig
 from iso_mj.worlds.collection.heuristic import collection_heuristic
+from iso_mj.worlds.collection.labels import LABELS
 from iso_mj.worlds.collection.task import CollectionEnv
 from iso_mj.worlds.spec import WorldSpec
 
@@ -10,4 +11,8 @@ SPEC = WorldSpec(
     env_class=CollectionEnv,
     config_class=CollectionConfig,
     heuristic=collection_heuristic,
+    labels=LABELS,
+    # A delivery pays its holders (or, pushed in, everyone), coop the robots of a pair.
+    event_info_keys={"delivered": "reward_terms.delivery", "coop_steps": "reward_terms.coop"},
+    viz_points={"resources": "resource_positions", "depot": "depot"},
 )

@@ -2,6 +2,7 @@
 
 from iso_mj.config import DefenseConfig
 from iso_mj.worlds.defense.heuristic import defense_heuristic
+from iso_mj.worlds.defense.labels import LABELS
 from iso_mj.worlds.defense.task import DefenseEnv
 from iso_mj.worlds.spec import WorldSpec
 
@@ -10,4 +11,7 @@ SPEC = WorldSpec(
     env_class=DefenseEnv,
     config_class=DefenseConfig,
     heuristic=defense_heuristic,
+    labels=LABELS,
+    event_info_keys={"interceptions": "interceptions"},
+    viz_points={"intruders": "intruder_positions"},
 )

@@ -2,6 +2,7 @@
 
 from iso_mj.config import NavigationConfig
 from iso_mj.worlds.navigation.heuristic import navigation_heuristic
+from iso_mj.worlds.navigation.labels import LABELS
 from iso_mj.worlds.navigation.task import NavigationEnv
 from iso_mj.worlds.spec import WorldSpec
 
@@ -10,4 +11,7 @@ SPEC = WorldSpec(
     env_class=NavigationEnv,
     config_class=NavigationConfig,
     heuristic=navigation_heuristic,
+    labels=LABELS,
+    event_info_keys={"collisions": "collisions", "targets_reached": "reached"},
+    viz_points={"targets": "goals"},
 )
