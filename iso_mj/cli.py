@@ -11,7 +11,11 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from iso_mj.cli_options import model_options  # options generated from the config models
+from iso_mj.config import WorldConfig
 from iso_mj.experiment.ablate import ABLATIONS  # one source for --ablate and `ablate`
+from iso_mj.experiment.run_config import RunConfig
+from iso_mj.models.gain_config import GAINConfig
 
 
 def _user_error(error: BaseException) -> str | None:
@@ -90,16 +94,22 @@ def _fail(error: Exception, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
+# The world's own defaults (its config, then its scenario YAML) decide what an option left out is.
+_WORLD_DEFAULT = "the world's own (its config and scenarios/<world>.yaml)"
+_AGENTS = dict(only=("n_agents",), names={"n_agents": ("--agents", "-n")}, defaults={"n_agents": _WORLD_DEFAULT})
+
+
 @app.command("env")
+@model_options(WorldConfig, param="world_options", **_AGENTS)
 def env_command(
     world: str = typer.Argument(..., help="navigation | collection | defense"),
-    agents: int = typer.Option(4, "--agents", "-n", help="Number of robots."),
     episodes: int = typer.Option(5, "--episodes", "-e", min=1, help="Episodes to run."),
     policy: str = typer.Option("heuristic", "--policy", "-p", help="heuristic | random | noisy[:EPS] | checkpoint path"),
     seed: int = typer.Option(0, "--seed", help="Seed of the first episode (episode k uses seed + k)."),
     overrides: list[str] = typer.Option(None, "--set", help="Config override key=value (repeatable)."),
     num_envs: int = typer.Option(1, "--num-envs", min=1, help="Worlds stepped together (results do not depend on it)."),
     threads: int = typer.Option(1, "--threads", min=1, help="Rollout worker processes (1: this process)."),
+    world_options: dict[str, Any] | None = None,  # --agents, if given (filled by model_options)
 ) -> None:
     """Run a policy in a world and print TSR, return, collisions and env steps/s."""
     from iso_mj.config import ConfigError
@@ -108,13 +118,14 @@ def env_command(
     from iso_mj.experiment.policies import resolve_policy
 
     try:
-        config = parse_overrides(overrides)
-        env = make_env(world, n_agents=agents, seed=seed, **config)
+        config = {**(world_options or {}), **parse_overrides(overrides)}
+        env = make_env(world, seed=seed, **config)
         act = resolve_policy(policy, env)
     except (ConfigError, ValueError) as error:
         _fail(error)
 
-    worlds = env if num_envs == 1 else (lambda i: env if i == 0 else make_env(world, n_agents=agents, seed=seed, **config))
+    agents = len(env.possible_agents)
+    worlds = env if num_envs == 1 else (lambda i: env if i == 0 else make_env(world, seed=seed, **config))
     with Progress(
         TextColumn(f"{env.name} n={agents} {policy}"), BarColumn(), MofNCompleteColumn(),
         TextColumn("episodes"), TimeElapsedColumn(), console=console, transient=True,
@@ -149,9 +160,9 @@ app.add_typer(labels_app, name="labels")
 
 
 @labels_app.command("collect")
+@model_options(WorldConfig, param="world_options", **_AGENTS)
 def labels_collect(
     scenario: str = typer.Option(..., "--scenario", "-s", help="World name, e.g. navigation."),
-    agents: int = typer.Option(4, "--agents", "-n", help="Number of robots."),
     episodes: int = typer.Option(10, "--episodes", "-e", min=1, help="Episodes to record."),
     policy: str = typer.Option("heuristic", "--policy", "-p", help="heuristic | random | noisy[:EPS] | checkpoint path"),
     seed: int = typer.Option(0, "--seed", help="Seed of the first episode (episode k uses seed + k)."),
@@ -159,6 +170,7 @@ def labels_collect(
     overrides: list[str] = typer.Option(None, "--set", help="Config override key=value (repeatable)."),
     num_envs: int = typer.Option(1, "--num-envs", min=1, help="Worlds stepped together (the data set does not depend on it)."),
     threads: int = typer.Option(1, "--threads", min=1, help="Rollout worker processes (1: this process)."),
+    world_options: dict[str, Any] | None = None,  # --agents, if given (filled by model_options)
 ) -> None:
     """Run a policy and write a labelled data set (obs, state, actions, labels, episode ids)."""
     from iso_mj.config import ConfigError
@@ -168,10 +180,11 @@ def labels_collect(
 
     try:
         check_writable(out)
-        config = parse_overrides(overrides)
-        env = make_env(scenario, n_agents=agents, seed=seed, **config)
+        config = {**(world_options or {}), **parse_overrides(overrides)}
+        env = make_env(scenario, seed=seed, **config)
+        agents = len(env.possible_agents)
         act = resolve_policy(policy, env)
-        worlds = env if num_envs == 1 else (lambda i: env if i == 0 else make_env(scenario, n_agents=agents, seed=seed, **config))
+        worlds = env if num_envs == 1 else (lambda i: env if i == 0 else make_env(scenario, seed=seed, **config))
         with Progress(
             TextColumn(f"collect {env.name} n={agents} {policy}"), BarColumn(), MofNCompleteColumn(),
             TextColumn("episodes"), TimeElapsedColumn(), console=console, transient=True,
@@ -205,7 +218,7 @@ def labels_stats(
     from iso_mj.worlds import label_quality
 
     try:
-        q = label_quality(load_dataset(file), max_windows=max_windows, seed=seed)
+        q = dataset_quality(load_dataset(file), max_windows=max_windows, seed=seed)
     except (DatasetError, ValueError, OSError) as error:
         _fail(error)
     if as_json:
@@ -261,6 +274,8 @@ def _print_intent_metrics(title: str, metrics: dict) -> None:
 
 
 @gain_app.command("train")
+@model_options(GAINConfig, param="gain", exclude=("obs_dim", "n_intents"),  # those two come from the data set
+               names={"sparse_radius": ("--sparse-radius", "--radius"), "n_groups": ("--n-groups", "--groups")})
 def gain_train(
     data: str = typer.Option(..., "--data", help="Labelled data set (.npz from `iso-mj labels collect`)."),
     out: str = typer.Option(..., "--out", "-o", help="Output folder: gain.pt, metrics.json, confusion.png."),
@@ -270,24 +285,16 @@ def gain_train(
     lr: float = typer.Option(5e-4, "--lr", min=0.0),
     patience: int = typer.Option(5, "--patience", min=1, help="Epochs without a better validation loss before stopping."),
     seed: int = typer.Option(0, "--seed"),
-    hidden: int = typer.Option(128, "--hidden", min=1),
-    heads: int = typer.Option(4, "--heads", min=1),
-    layers: int = typer.Option(3, "--layers", min=1),
-    attention: str = typer.Option("dense", "--attention", help="dense | sparse | hierarchical | mlp (the GAIN w/ MLP ablation)"),
-    sparse_k: int = typer.Option(8, "--sparse-k", min=1, help="Sparse attention: edges to the k nearest agents."),
-    radius: float = typer.Option(None, "--radius", min=0.0, help="Sparse attention: edges within this distance (m)."),
-    groups: int = typer.Option(None, "--groups", min=1, help="Hierarchical attention: number of groups (default sqrt(n))."),
-    lambda_kl: float = typer.Option(0.1, "--lambda-kl", min=0.0, help="Weight of KL(p_i || mean p) in the intention loss."),
+    gain: dict[str, Any] | None = None,  # the GAINConfig options given (filled by model_options)
 ) -> None:
     """Train GAIN on a labelled data set with early stopping; print held-out metrics."""
-    from iso_mj.models.gain import GAINConfig
+    from iso_mj.config import ConfigError, validate
     from iso_mj.models.gain_training import train_gain
 
     try:
-        config = GAINConfig(hidden=hidden, heads=heads, layers=layers, attention=attention, sparse_k=sparse_k,
-                            sparse_radius=radius, n_groups=groups, lambda_kl=lambda_kl)
+        config = validate(GAINConfig, gain, "gain")
         metrics = train_gain(data, out, config, val, epochs=epochs, batch=batch, lr=lr, patience=patience, seed=seed)
-    except (ValueError, OSError) as error:
+    except (ConfigError, ValueError, OSError) as error:
         _fail(error)
     held_out = val if val else f"a held-out share of the episodes of {data}"
     _print_intent_metrics(f"GAIN on {held_out} (best epoch {metrics['best_epoch']})", metrics["val"])
@@ -332,30 +339,30 @@ def split_train_overrides(pairs: list[str] | None) -> tuple[dict, dict, dict]:
 
 
 @app.command("train")
+@model_options(RunConfig, param="run", names={"steps": ("--steps",)})
+@model_options(WorldConfig, param="world_options", **_AGENTS)
 def train_command(
     scenario: str = typer.Option("navigation", "--scenario", help="World name (navigation, collection, defense, ...)."),
-    agents: int = typer.Option(4, "--agents", "-n", help="Number of robots."),
     algo: str = typer.Option("iso_magcg", "--algo", help="Learner (iso_magcg, random, ...)."),
-    steps: int = typer.Option(100_000, "--steps", help="Env steps to train (one step of one world each)."),
-    seed: int = typer.Option(0, "--seed", help="Run seed."),
     out: str = typer.Option(..., "--out", "-o", help="Run folder: config, metrics.jsonl, summary.json, checkpoint.pt."),
-    num_envs: int = typer.Option(None, "--num-envs", help="Worlds stepped together (default: the core count)."),
-    threads: int = typer.Option(None, "--threads", min=1,
-                                help="Rollout worker processes, training and evaluation (default 1: this process)."),
-    eval_every: int = typer.Option(10_000, "--eval-every", help="Env steps between evaluations and checkpoints."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its checkpoint."),
     force: bool = typer.Option(False, "--force", help="Replace the run already in --out (its checkpoint, metrics and summary)."),
     ablate: list[str] = typer.Option(None, "--ablate", help="gain | attention | iso | agea (repeatable)."),
-    heads: int = typer.Option(None, "--heads", help="GAIN attention heads (the K = 1 ablation: --heads 1)."),
-    overrides: list[str] = typer.Option(None, "--set", help="key=value (learner), env.key=value, run.key=value."),
+    heads: int = typer.Option(None, "--heads", help=f"The learner's gain_heads: {GAINConfig.model_fields['heads'].description}"),
+    overrides: list[str] = typer.Option(None, "--set", help=(
+        "key=value (learner; `iso-mj algos NAME` lists its fields), env.key=value (world), run.key=value; "
+        "a --set value wins over the option of the same field.")),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar."),
     record_every: int = typer.Option(0, "--record-every", min=0,
                                      help="Write an evaluation replay (.rrd) every K evaluations into --out/replays (0: none)."),
+    run: dict[str, Any] | None = None,  # the RunConfig options given (filled by model_options)
+    world_options: dict[str, Any] | None = None,  # --agents, if given
 ) -> None:
     """Train a learner; results in --out (summary.json has tsr, acr, ce, cs, intent_accuracy, ...)."""
     from iso_mj.config import ConfigError
     from iso_mj.worlds import make_env
     from iso_mj.experiment.checkpoints import CheckpointError
+    from iso_mj.experiment.run_config import validate_run
     from iso_mj.experiment.run_folder import RunFolderError
     from iso_mj.experiment.runner import RichProgress, RunError, Runner
 
@@ -369,21 +376,21 @@ def train_command(
             learner_over["gain_heads"] = heads
         from iso_mj.experiment.adapt import adapt_env  # value-based learners on Box worlds: DiscretiseActions
 
-        _, adapted = adapt_env(algo, make_env(scenario, n_agents=agents, seed=seed, **env_over))  # fail early on a bad world config
-        run_cfg = {"steps": steps, "seed": seed, "eval_every": eval_every, **run_over}
-        if num_envs is not None:
-            run_cfg["num_envs"] = num_envs
-        if threads is not None:
-            run_cfg["threads"] = threads
+        run_cfg = validate_run({**(run or {}), **run_over})
+        seed = run_cfg.seed
+        env_over = {**(world_options or {}), **env_over}
+        probe = make_env(scenario, seed=seed, **env_over)  # fail early on a bad world config
+        agents = len(probe.possible_agents)
+        _, adapted = adapt_env(algo, probe)
         callbacks = [RichProgress(f"{algo} {scenario} n={agents}", console=console)] if progress else []
         replays = None
         if record_every:
             from iso_mj.viz.replays import EvalReplays
 
-            replays = EvalReplays(lambda: adapt_env(algo, make_env(scenario, n_agents=agents, seed=seed, **env_over))[0],
+            replays = EvalReplays(lambda: adapt_env(algo, make_env(scenario, seed=seed, **env_over))[0],
                                   out, record_every, seed)
             callbacks.append(replays)
-        runner = Runner(lambda i: adapt_env(algo, make_env(scenario, n_agents=agents, seed=seed, **env_over))[0], algo,
+        runner = Runner(lambda i: adapt_env(algo, make_env(scenario, seed=seed, **env_over))[0], algo,
                         run_cfg, learner_over, out=out, callbacks=callbacks, resume=resume,
                         meta={"world": scenario.removesuffix("_v0"), "n_agents": agents, "env": env_over, **adapted},
                         force=force)
@@ -504,14 +511,15 @@ def ablate_command(
 
 
 @app.command("record")
+@model_options(WorldConfig, param="world_options", **_AGENTS)
 def record_command(
     scenario: str = typer.Option("navigation", "--scenario", "-s", help="World: navigation (and any world in the registry)."),
-    agents: int = typer.Option(4, "--agents", "-n", help="Number of robots."),
     policy: str = typer.Option("heuristic", "--policy", "-p", help="heuristic | random | noisy[:EPS] | PATH to a training checkpoint"),
     episodes: int = typer.Option(2, "--episodes", "-e", min=1, help="Episodes to record."),
     seed: int = typer.Option(0, "--seed", help="Seed of the first episode (episode k uses seed + k)."),
     out: str = typer.Option("replay.rrd", "--out", "-o", help="The .rrd file to write (its folder must exist)."),
     overrides: list[str] = typer.Option(None, "--set", help="Config override key=value (repeatable)."),
+    world_options: dict[str, Any] | None = None,  # --agents, if given (filled by model_options)
 ) -> None:
     """Record episodes of a policy to a Rerun replay (.rrd), off-screen: scene meshes, poses,
     trails, targets, events, rewards and true (and, for a checkpoint, predicted) intents."""
@@ -520,7 +528,7 @@ def record_command(
     from iso_mj.experiment.policies import resolve_policy
 
     try:
-        env = make_env(scenario, n_agents=agents, seed=seed, **parse_overrides(overrides))
+        env = make_env(scenario, seed=seed, **{**(world_options or {}), **parse_overrides(overrides)})
         act = resolve_policy(policy, env)
         from iso_mj.viz.rerun import ReplayRecorder, record_episodes
 
@@ -531,7 +539,7 @@ def record_command(
         stats = record_episodes(recorder, env, act, episodes, seed)
     success = sum(s.get("success", 0.0) for s in stats)
     console.print(
-        f"wrote {recorder.path} ({env.name}, {agents} robots, {policy} policy, {episodes} episodes, "
+        f"wrote {recorder.path} ({env.name}, {len(env.possible_agents)} robots, {policy} policy, {episodes} episodes, "
         f"{recorder.step} env steps, {success:.0f} successful)"
     )
     console.print(f"open it with: iso-mj replay {recorder.path}   (or: rerun {recorder.path} on a machine with a display)")

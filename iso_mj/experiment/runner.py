@@ -43,9 +43,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
-from pydantic import Field
 
-from iso_mj.config import _Strict
 from iso_mj.experiment.checkpoints import save_checkpoint
 from iso_mj.experiment.loggers import Callback, RichProgress, run_folder_loggers
 from iso_mj.experiment.metrics import (
@@ -55,12 +53,14 @@ from iso_mj.experiment.metrics import (
     task_success_rate,
 )
 from iso_mj.experiment.resume import env_fingerprint, load_for_resume, versions
+from iso_mj.experiment.run_config import RunConfig, validate_run
 from iso_mj.experiment.run_folder import RunFolder
 from iso_mj.experiment.spec import env_spec
 from iso_mj.learners.base import Learner, NonFiniteLossError, Transition, learner_config, make_learner
 from iso_mj.rollout import IntentScore, Layout, LearnerPolicy, Rollout, WorldSeeds, run_episodes
 
-# Callback, RichProgress and env_spec live in loggers.py and spec.py; re-exported for callers.
+# Callback, RichProgress, RunConfig and env_spec live in loggers.py, run_config.py and spec.py;
+# re-exported for callers.
 __all__ = ["Callback", "RichProgress", "RunConfig", "RunError", "Runner", "env_spec", "train"]
 
 EnvFactory = Callable[[int], Any]  # index -> pettingzoo.ParallelEnv
@@ -71,24 +71,6 @@ SUMMARY_KEYS = ("tsr", "acr", "tsr_sampled", "acr_sampled", "ce", "cs", "intent_
 
 class RunError(RuntimeError):
     """The run had to stop (a non-finite loss, a config that does not match a checkpoint)."""
-
-
-class RunConfig(_Strict):
-    """How long and how to run; the learner's own settings live in its config."""
-
-    steps: int = Field(..., ge=1, description="Env steps to train (one step of one world each).")
-    seed: int = Field(0, ge=0, description="Run seed: learner init, per-world and evaluation seeds.")
-    num_envs: int = Field(default_factory=lambda: os.cpu_count() or 1, ge=1, le=1024, description="Worlds stepped together.")
-    threads: int = Field(1, ge=1, le=256, description=(
-        "Rollout workers: 1 steps the worlds in this process, T > 1 in T worker processes (iso_mj.rollout "
-        "says why processes). Training and evaluation alike; results are the same for any T."))
-    eval_every: int = Field(10_000, ge=1, description="Env steps between evaluations (and checkpoints).")
-    eval_episodes: int = Field(10, ge=1, description=(
-        "Episodes per evaluation, on fixed evaluation seeds, run twice: greedy and sampled actions."))
-    torch_threads: int = Field(1, ge=1, le=256, description=(
-        "torch.set_num_threads for the run (process-wide). 1 by default: small nets on a busy CPU are "
-        "much faster single-threaded (measured: 7 ms vs 390 ms per tiny update on 2 loaded cores)."))
-    max_episode_steps: int | None = Field(None, ge=1, description="Cut episodes after this many steps (None: the env's own limit).")
 
 
 class Runner:
@@ -106,7 +88,7 @@ class Runner:
         meta: dict | None = None,
         force: bool = False,
     ):
-        self.run_cfg = run if isinstance(run, RunConfig) else _validate_run(run)
+        self.run_cfg = run if isinstance(run, RunConfig) else validate_run(run)
         self.learner_name = learner
         self.learner_cfg = learner_config(learner, learner_cfg)
         self.out = Path(out) if out is not None else None
@@ -334,12 +316,6 @@ class Runner:
         if ce_note is not None:
             out["ce_note"] = ce_note
         return out
-
-
-def _validate_run(values: dict) -> RunConfig:
-    from iso_mj.config import validate
-
-    return validate(RunConfig, values, "run")
 
 
 def train(env_factory: EnvFactory, learner: str, run: dict | RunConfig, learner_cfg: dict | None = None,

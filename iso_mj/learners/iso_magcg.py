@@ -68,19 +68,20 @@ from typing import ClassVar, Literal
 import numpy as np
 import torch
 import torch.nn.functional as F
-from pydantic import Field, model_validator
+from pydantic import Field
 from torch import Tensor
 
 from iso_mj.learners.agea import PolicyEstimate, agea_weights, coalition_values, contributions
 from iso_mj.learners.base import ActOutput, EnvSpec, NonFiniteLossError, Transition, register
 from iso_mj.learners.mappo import MAPPO, MAPPOConfig, RolloutBuffer
-from iso_mj.models.gain import GAIN, GAINConfig
+from iso_mj.learners.gain_settings import GAINSettings
+from iso_mj.models.gain import GAIN
 from iso_mj.models.nets import forward_fast
 
 __all__ = ["ISOMAGCG", "ISOMAGCGConfig"]
 
 
-class ISOMAGCGConfig(MAPPOConfig):
+class ISOMAGCGConfig(MAPPOConfig, GAINSettings):
     """ISO-MAGCG hyperparameters: Table 5 where it gives them, MAPPO's PPO defaults otherwise."""
 
     actor_hidden: tuple[int, ...] = Field((256, 128, 64), description="Actor MLP hidden sizes (Table 5).")
@@ -94,12 +95,6 @@ class ISOMAGCGConfig(MAPPOConfig):
     gain: bool = Field(True, description="Use GAIN intentions (False = the 'w/o GAIN' ablation).")
     iso: bool = Field(True, description="The value loss reaches GAIN (False = 'w/o ISO': GAIN trained by L_intent alone).")
     agea: bool = Field(True, description="Contribution weights on the policy gradient (False = uniform, 'w/o AGEA').")
-    gain_hidden: int = Field(128, ge=1, description="GAIN hidden size (Table 5).")
-    gain_heads: int = Field(4, ge=1, description="GAIN attention heads K (Table 5; the K = 1 ablation sets 1).")
-    gain_layers: int = Field(3, ge=1, description="GAIN graph layers (Table 5).")
-    gain_attention: Literal["dense", "sparse", "hierarchical", "mlp"] = Field(
-        "dense", description="GAIN attention ('mlp' = the 'w/o attention' ablation).")
-    lambda_kl: float = Field(0.1, ge=0, description="lambda of KL(p_i || p_bar) in L_intent (ours; the paper gives none).")
     fallback_intents: int = Field(4, ge=1, description="|I| when the env gives no intention labels (GAIN then learns from L_V and KL).")
     gain_epochs: int = Field(4, ge=0, description="GAIN steps per update, after the PPO epochs (ours).")
     gain_batch: int = Field(256, ge=1, description="Team-steps per GAIN step and per AGEA estimate (Table 5 batch size).")
@@ -111,12 +106,6 @@ class ISOMAGCGConfig(MAPPOConfig):
     agea_mu: float = Field(0.1, ge=0, description="Weight mu of the proximal term mu/2 KL(pi || pi_hat).")
     agea_eps: float = Field(1e-2, gt=0, description="Spreads of contributions below eps * mean|V(N)| count as noise.")
     agea_mask_prob: float = Field(0.25, ge=0, lt=1, description="Chance that each other robot is masked out of a value input in training.")
-
-    @model_validator(mode="after")
-    def _heads_divide(self) -> "ISOMAGCGConfig":
-        if self.gain and self.gain_hidden % self.gain_heads:
-            raise ValueError(f"gain_hidden ({self.gain_hidden}) must be divisible by gain_heads ({self.gain_heads})")
-        return self
 
 
 @register("iso_magcg", ISOMAGCGConfig)
@@ -134,8 +123,7 @@ class ISOMAGCG(MAPPO):
         if cfg.gain:
             with torch.random.fork_rng(devices=[]):
                 torch.manual_seed(seed + 1)
-                self.gain = GAIN(GAINConfig(obs_dim=d, n_intents=self.I, hidden=cfg.gain_hidden, heads=cfg.gain_heads,
-                                            layers=cfg.gain_layers, attention=cfg.gain_attention, lambda_kl=cfg.lambda_kl))
+                self.gain = GAIN(cfg.gain_config(obs_dim=d, n_intents=self.I))
             self.gain_opt = torch.optim.Adam(self.gain.parameters(), lr=cfg.lr_intent, eps=cfg.adam_eps)
         self.pi_hat = PolicyEstimate(self.actor, cfg.agea_beta)
         self._np_rng = np.random.default_rng(seed + 2)  # GAIN/AGEA minibatches and value masking: own stream

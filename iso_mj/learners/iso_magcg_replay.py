@@ -117,13 +117,13 @@ from __future__ import annotations
 
 import copy
 import itertools
-from typing import Callable, Literal
+from typing import Callable
 
 import gymnasium
 import numpy as np
 import torch
 import torch.nn.functional as F
-from pydantic import Field, model_validator
+from pydantic import Field
 from torch import Tensor, nn
 
 from iso_mj.learners.agea import PolicyEstimate, agea_weights, coalition_values, contributions, mask_agents, potential
@@ -131,20 +131,20 @@ from iso_mj.learners.base import (
     ActOutput,
     EnvSpec,
     Learner,
-    LearnerConfig,
     NonFiniteLossError,
     Transition,
     register,
 )
+from iso_mj.learners.gain_settings import GAINSettings
 from iso_mj.learners.offpolicy import run_due_updates
-from iso_mj.models.gain import GAIN, GAINConfig
+from iso_mj.models.gain import GAIN
 
 __all__ = ["ISOMAGCGReplay", "ISOMAGCGReplayConfig", "action_values", "expected_values", "mlp"]
 
 Critic = Callable[[Tensor, Tensor, Tensor], Tensor]
 
 
-class ISOMAGCGReplayConfig(LearnerConfig):
+class ISOMAGCGReplayConfig(GAINSettings):
     """ISO-MAGCG hyperparameters; defaults are the paper's Table 5 where it gives them."""
 
     actor_hidden: tuple[int, ...] = Field((256, 128, 64), description="Actor MLP hidden sizes (Table 5), ReLU.")
@@ -167,11 +167,6 @@ class ISOMAGCGReplayConfig(LearnerConfig):
     gain: bool = Field(True, description="Use GAIN intentions (False = the 'no GAIN' ablation).")
     iso: bool = Field(True, description="Critic TD loss backpropagates into GAIN (False = 'no ISO': GAIN trained apart).")
     agea: bool = Field(True, description="Contribution weights w = softmax(c / tau) (False = uniform weights).")
-    gain_hidden: int = Field(128, ge=1, description="GAIN hidden size (Table 5).")
-    gain_heads: int = Field(4, ge=1, description="GAIN attention heads K (Table 5; K = 1 ablation).")
-    gain_layers: int = Field(3, ge=1, description="GAIN graph layers (Table 5).")
-    gain_attention: Literal["dense", "sparse", "hierarchical", "mlp"] = Field("dense", description="GAIN attention ('mlp' = GAIN w/ MLP ablation).")
-    lambda_kl: float = Field(0.1, ge=0, description="lambda of the KL term in L_intent (ours; the paper gives none).")
     fallback_intents: int = Field(4, ge=1, description="|I| when the env has no intention labels (GAIN then learns from L_Q and KL only).")
     agea_tau: float = Field(1.0, gt=0, description="AGEA temperature tau.")
     agea_beta: float = Field(0.01, gt=0, le=1, description="AGEA EMA rate beta of the policy estimates.")
@@ -185,12 +180,6 @@ class ISOMAGCGReplayConfig(LearnerConfig):
     target_noise_clip: float = Field(0.5, ge=0, description="Box: clip of the target smoothing noise.")
     grad_clip: float = Field(10.0, gt=0, description="Max gradient norm per optimiser step.")
     agent_id: bool = Field(True, description="One-hot agent id in the shared actor's input.")
-
-    @model_validator(mode="after")
-    def _heads_divide(self) -> "ISOMAGCGReplayConfig":
-        if self.gain and self.gain_hidden % self.gain_heads:
-            raise ValueError(f"gain_hidden ({self.gain_hidden}) must be divisible by gain_heads ({self.gain_heads})")
-        return self
 
 
 def mlp(inp: int, hidden: tuple[int, ...], out: int) -> nn.Sequential:
@@ -318,9 +307,7 @@ class ISOMAGCGReplay(Learner):
         # Upper level
         self.gain: GAIN | None = None
         if cfg.gain:
-            gcfg = GAINConfig(obs_dim=d, n_intents=self.I, hidden=cfg.gain_hidden, heads=cfg.gain_heads,
-                              layers=cfg.gain_layers, attention=cfg.gain_attention, lambda_kl=cfg.lambda_kl)
-            self.gain = GAIN(gcfg)
+            self.gain = GAIN(cfg.gain_config(obs_dim=d, n_intents=self.I))
             self.gain_target = copy.deepcopy(self.gain).requires_grad_(False)
             self.gain_opt = torch.optim.Adam(self.gain.parameters(), lr=cfg.lr_intent)
         # Lower level

@@ -58,12 +58,13 @@ K = 1 (the other ablation) is ``GAINConfig(heads=1)``.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
 from typing import Literal, NamedTuple
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+
+from iso_mj.models.gain_config import AttentionKind, GAINConfig  # apart from torch, for the CLI
 
 __all__ = [
     "GAIN",
@@ -75,77 +76,6 @@ __all__ = [
     "knn_edges",
     "spatial_groups",
 ]
-
-AttentionKind = Literal["dense", "sparse", "hierarchical", "mlp"]
-
-
-# ---------------------------------------------------------------------------
-# Configuration
-# ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class GAINConfig:
-    """Hyperparameters of GAIN; defaults from the paper's Table 5 where it gives them."""
-
-    obs_dim: int = 0
-    """Per-agent observation size d_o. 0 = unset: the trainer fills it from the data set."""
-    n_intents: int = 0
-    """Size of the intention space |I|. 0 = unset: the trainer fills it from the data set."""
-    hidden: int = 128
-    """GRU and node feature size (Table 5: 128)."""
-    heads: int = 4
-    """Attention heads K per layer (Table 5: 4; the K = 1 ablation sets 1). Must divide ``hidden``."""
-    layers: int = 3
-    """Graph attention layers L (Table 5: 3 network layers)."""
-    lambda_kl: float = 0.1
-    """Weight of KL(p_i || p_bar) in the intention loss. The paper names lambda but gives no value; 0.1 is ours."""
-    attention: AttentionKind = "dense"
-    """"dense" | "sparse" | "hierarchical" | "mlp" (the GAIN w/ MLP ablation)."""
-    sparse_k: int | None = 8
-    """Sparse: attend to this many nearest other agents (plus self). None = no k limit (radius only)."""
-    sparse_radius: float | None = None
-    """Sparse: attend only to agents within this distance (plus self). None = no radius (k nearest only)."""
-    n_groups: int | None = None
-    """Hierarchical: number of groups g. None = round(sqrt(N)) per call, the paper's O(N) choice (4.6.2)."""
-    leaky_slope: float = 0.2
-    """Negative slope of the LeakyReLU in the attention scores (GAT's 0.2)."""
-    edge_bias: bool = True
-    """Add the dynamic edge score e_ij = a^T tanh(W[h_i||h_j]) to the attention logits."""
-    edge_hidden: int = 32
-    """Output size of W in e_ij (the paper does not give it). Dense memory grows as B N^2 edge_hidden."""
-
-    def __post_init__(self) -> None:
-        if self.attention not in ("dense", "sparse", "hierarchical", "mlp"):
-            raise ValueError(f"GAINConfig.attention must be dense|sparse|hierarchical|mlp, got {self.attention!r}")
-        for name in ("hidden", "heads", "layers", "edge_hidden"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"GAINConfig.{name} must be >= 1, got {getattr(self, name)}")
-        if self.hidden % self.heads:
-            raise ValueError(f"GAINConfig.hidden ({self.hidden}) must be divisible by heads ({self.heads})")
-        if self.obs_dim < 0 or self.n_intents < 0:
-            raise ValueError("GAINConfig.obs_dim and n_intents must be >= 0")
-        if self.attention == "sparse" and self.sparse_k is None and self.sparse_radius is None:
-            raise ValueError("sparse attention needs sparse_k, sparse_radius or both")
-        if self.sparse_k is not None and self.sparse_k < 1:
-            raise ValueError(f"GAINConfig.sparse_k must be >= 1 or None, got {self.sparse_k}")
-        if self.sparse_radius is not None and self.sparse_radius <= 0:
-            raise ValueError(f"GAINConfig.sparse_radius must be > 0 or None, got {self.sparse_radius}")
-        if self.n_groups is not None and self.n_groups < 1:
-            raise ValueError(f"GAINConfig.n_groups must be >= 1 or None, got {self.n_groups}")
-        if self.lambda_kl < 0:
-            raise ValueError(f"GAINConfig.lambda_kl must be >= 0, got {self.lambda_kl}")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "GAINConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"unknown GAINConfig fields: {sorted(unknown)}")
-        return cls(**d)
 
 
 # ---------------------------------------------------------------------------

@@ -57,7 +57,6 @@ from __future__ import annotations
 import json
 import os
 import random
-from dataclasses import replace
 from pathlib import Path
 from typing import IO, Callable
 
@@ -444,7 +443,7 @@ def train_gain(
         have = getattr(config, name)
         if have not in (0, want):
             raise ValueError(f"config.{name}={have} but the data set {ds.path} has {want}")
-    config = replace(config, obs_dim=d, n_intents=C)
+    config = config.replace(obs_dim=d, n_intents=C)
 
     def matching(path) -> IntentDataset:
         other = load_intent_dataset(path)
