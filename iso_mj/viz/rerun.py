@@ -23,6 +23,8 @@ Entity paths (Rerun's hierarchy; metric names map onto it directly):
     world/intent/predicted         Points3D, class id = arg-max of the predicted distribution
     world/attention                LineStrips3D, edges j -> i with weight above a threshold
     events                         TextLog of the events, one line each
+    camera/overview                EncodedImage (JPEG) per env step of `env.render()`, the arena
+                                   from above, when the recorder is made with camera=True
     reward/team, reward/robot_<i>, reward/<term>   Scalars per env step
     intent/prob/robot_<i>/<Name>, intent/step_accuracy   Scalars
     <any metric name>              Scalars from `log_metrics` (eval/tsr, agea/weight/agent_3, ...)
@@ -49,7 +51,6 @@ from __future__ import annotations
 import os
 import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -59,6 +60,7 @@ import numpy as np
 import rerun as rr
 import trimesh
 
+from iso_mj.atomic import check_output_file, finish_partial, partial_path
 from iso_mj.experiment.evaluation import reset_episode
 from iso_mj.worlds import WORLDS, WorldSpec
 from iso_mj.worlds.rewards import RETURN_PREFIX
@@ -73,43 +75,9 @@ _EPISODE_STAT_TOTALS = ("return", "success", "failure")
 _PLANE_HALF_EXTENT = 50.0  # a MuJoCo plane of size 0 is infinite; draw it this large
 
 
-def partial_path(path: str | os.PathLike) -> Path:
-    """Where a recording of `path` is written until it closes cleanly and is renamed to `path`."""
-    path = Path(path)
-    return path.with_name(f"{path.stem}.partial{path.suffix}")
-
-
-def _finish_file(partial: Path, path: Path) -> None:
-    """Move a finished recording over its target, flushed to disk first (as iso_mj.atomic)."""
-    with open(partial, "rb+") as f:
-        os.fsync(f.fileno())
-    os.replace(partial, path)
-
-
 def check_output_path(path: str | os.PathLike) -> Path:
     """The .rrd path to write, checked before anything is written: ValueError or OSError naming it."""
-    out = Path(path).expanduser()
-    if out.suffix != ".rrd":
-        raise ValueError(f"replay path {str(out)!r} must end in .rrd")
-    parent = out.parent
-    if not parent.exists():
-        raise ValueError(f"cannot write replay {str(out)!r}: folder {str(parent)!r} does not exist")
-    if not parent.is_dir():
-        raise ValueError(f"cannot write replay {str(out)!r}: {str(parent)!r} is not a folder")
-    if out.is_dir():
-        raise ValueError(f"cannot write replay {str(out)!r}: it is a folder")
-    if out.exists():
-        if not os.access(out, os.W_OK):
-            raise PermissionError(f"cannot write replay {str(out)!r}: no write permission on the file")
-        return out
-    try:  # os.access says yes to root everywhere; a real probe also catches read-only file systems
-        with tempfile.NamedTemporaryFile(dir=parent, prefix=".iso-mj-probe-", suffix=".tmp"):
-            pass
-    except OSError as error:
-        raise PermissionError(
-            f"cannot write replay {str(out)!r}: no write permission in folder {str(parent)!r} ({error.strerror})"
-        ) from None
-    return out
+    return check_output_file(path, (".rrd",), "replay")
 
 
 # --------------------------------------------------------------------------- scene from the compiled model
@@ -254,10 +222,18 @@ class ReplayRecorder:
         flush_seconds: float = 1.0,
         trail_length: int = TRAIL_LENGTH,
         intent_names: Sequence[str] | None = None,
+        camera: bool = False,
+        jpeg_quality: int = 75,
     ):
         self.path = check_output_path(path)
         if flush_every < 1:
             raise ValueError(f"flush_every must be >= 1, got {flush_every}")
+        if camera and getattr(env, "render_mode", None) != "rgb_array":
+            raise ValueError("a camera stream needs an env that renders: make it with render_mode='rgb_array' "
+                             f"(this one has render_mode={getattr(env, 'render_mode', None)!r})")
+        if not 1 <= jpeg_quality <= 100:
+            raise ValueError(f"jpeg_quality must be in [1, 100], got {jpeg_quality}")
+        self.camera, self.jpeg_quality = camera, jpeg_quality
         if trail_length < 2:
             raise ValueError(f"trail_length must be >= 2, got {trail_length}")
         self.env = env
@@ -313,7 +289,7 @@ class ReplayRecorder:
         self.rec.disconnect()
         self._closed = True
         if complete:
-            _finish_file(self.partial, self.path)
+            finish_partial(self.partial, self.path)
 
     # ------------------------------------------------------------------ scene (static)
 
@@ -372,6 +348,7 @@ class ReplayRecorder:
         self._intent_rows: list[tuple[int, int, np.ndarray, Any, Any, Any]] = []
         self._attention_rows: list[tuple[int, int, np.ndarray, np.ndarray]] = []
         self._metric_rows: dict[tuple[str, str], list[tuple[int, float]]] = {}
+        self._camera_rows: list[tuple[int, int, bytes]] = []
 
     def on_reset(self, env: Any | None = None, infos: Mapping[str, Any] | None = None) -> None:
         """A new episode began (call after env.reset): log its starting state at the current step."""
@@ -433,6 +410,8 @@ class ReplayRecorder:
         self._quat.append(data.xquat[ids].copy())
         self._trail.append(data.xpos[self.scene.robot_body_ids].copy())
         self._trail_index.append(len(self._trail) - 1)
+        if self.camera:
+            self._camera_rows.append((self.step, self.episode, _jpeg(env.render(), self.jpeg_quality)))
         for name, attribute in self._point_sources:
             value = getattr(env, attribute, None)
             if value is None:
@@ -548,6 +527,7 @@ class ReplayRecorder:
         self._send_intents()
         self._send_attention()
         self._send_metrics()
+        self._send_camera()
         self.rec.flush()
         self.flushed_steps = self.step
         self._last_flush = time.monotonic()
@@ -686,6 +666,15 @@ class ReplayRecorder:
             ).partition([len(s) for s in strips]),
         )
 
+    def _send_camera(self) -> None:
+        if not self._camera_rows:
+            return
+        steps, episodes, blobs = zip(*self._camera_rows)
+        self.rec.send_columns(
+            "camera/overview", indexes=self._times(steps, episodes),
+            columns=rr.EncodedImage.columns(blob=list(blobs), media_type=["image/jpeg"] * len(blobs)),
+        )
+
     def _send_metrics(self) -> None:
         for (timeline, name), rows in self._metric_rows.items():
             at, values = zip(*rows)
@@ -751,6 +740,17 @@ def _as_points(value: Any) -> np.ndarray:
     return p[:, :3].astype(np.float32)
 
 
+def _jpeg(frame: np.ndarray, quality: int) -> bytes:
+    """An (H, W, 3) uint8 frame as JPEG bytes (about 20 kB at 480 x 480, against 690 kB raw)."""
+    import io
+
+    from PIL import Image
+
+    out = io.BytesIO()
+    Image.fromarray(frame).save(out, format="JPEG", quality=quality)
+    return out.getvalue()
+
+
 def _robot_colours(n: int) -> np.ndarray:
     hues = np.linspace(0.0, 1.0, n, endpoint=False)
     rgb = np.stack([np.abs(((hues * 6 + k) % 6) - 3) - 1 for k in (0, 4, 2)], axis=1)
@@ -781,6 +781,7 @@ def record_episodes(
     *,
     intents: bool = True,
     on_episode: Callable[[int, dict], None] | None = None,
+    subscribers: Sequence[Any] = (),
 ) -> list[dict]:
     """Run `episodes` episodes (seeds seed, seed + 1, ..., as `run_episodes`) into `recorder`,
     through the rollout layer (one world, here, since the recorder reads the env itself).
@@ -789,7 +790,8 @@ def record_episodes(
     With `intents`, each step's true intent labels go in too (the env's infos, or the world's
     online labeller of its spec's label binding), and the predicted distributions of a policy that has them
     (a checkpoint's `intent_probs`, or a scripted policy's `last_intent_probs`). Returns each
-    episode's `env.episode_stats`.
+    episode's `env.episode_stats`. `subscribers`: more rollout subscribers fed by the same
+    episodes (a `iso_mj.viz.video.VideoFrames`, for a video beside the replay).
     """
     from iso_mj.rollout import Subscriber, is_batch_policy, run_episodes
 
@@ -819,7 +821,7 @@ def record_episodes(
             if on_episode is not None:
                 on_episode(record["episode"], record["stats"])
 
-    run_episodes(env, policy, episodes, seed, subscribers=[Recording()], keep_infos=True)
+    run_episodes(env, policy, episodes, seed, subscribers=[Recording(), *subscribers], keep_infos=True)
     recorder.flush()
     return out
 
@@ -936,4 +938,4 @@ class TrainingLog:
             self.rec.flush()
             self.rec.disconnect()
             self._closed = True
-            _finish_file(self.partial, self.path)
+            finish_partial(self.partial, self.path)
