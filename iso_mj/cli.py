@@ -218,7 +218,7 @@ def labels_stats(
     from iso_mj.worlds import label_quality
 
     try:
-        q = dataset_quality(load_dataset(file), max_windows=max_windows, seed=seed)
+        q = label_quality(load_dataset(file), max_windows=max_windows, seed=seed)
     except (DatasetError, ValueError, OSError) as error:
         _fail(error)
     if as_json:
