@@ -2,8 +2,7 @@
 
 Module-level imports run at import time; a function-local import runs when its function is
 called. Both are dependencies, so both count here: no two modules may import each other,
-whichever way each import is written, and the subpackage graph may hold no cycle but the
-one listed in KNOWN_BACK_EDGES.
+whichever way each import is written, and no two subpackages may either.
 """
 
 from __future__ import annotations
@@ -19,12 +18,6 @@ ig = importlib.util.module_from_spec(_spec)
 sys.modules["import_graph"] = ig  # dataclasses look their module up by name
 _spec.loader.exec_module(ig)
 
-# Subpackage edges that close a cycle today, left for the world move of issue 16:
-# intent/gathering.py (data-gathering policies) imports a world's heuristic and
-# experiment.checkpoints.load_policy, while worlds import intent's labellers. A new back
-# edge anywhere else fails test_subpackages_form_no_cycle_but_the_known_one.
-KNOWN_BACK_EDGES = {("iso_mj.intent", "iso_mj.experiment"), ("iso_mj.intent", "iso_mj.worlds")}
-
 
 def test_no_module_imports_another_that_imports_it():
     edges = ig.edges()
@@ -33,9 +26,8 @@ def test_no_module_imports_another_that_imports_it():
     assert ig.module_cycles(edges, include_local=True) == [], "a cycle, counting function-local imports"
 
 
-def test_subpackages_form_no_cycle_but_the_known_one():
-    graph = set(ig.package_graph(ig.edges())) - KNOWN_BACK_EDGES
-    assert ig.cycles(graph) == []
+def test_subpackages_form_no_cycle():
+    assert ig.package_cycles(ig.edges()) == []
 
 
 def test_viz_is_only_a_subscriber_and_learners_know_no_world():
@@ -77,3 +69,4 @@ def test_the_command_prints_the_graph():
     out = subprocess.run([sys.executable, str(ROOT / "tools" / "import_graph.py")], capture_output=True, text=True, check=True)
     assert "subpackage graph" in out.stdout and "iso_mj.experiment ->" in out.stdout
     assert "module cycles, module-level imports: none" in out.stdout
+    assert "subpackage cycles, function-local imports included: none" in out.stdout
