@@ -37,8 +37,9 @@ def test_viz_is_only_a_subscriber_and_learners_know_no_world():
     from_learners = {b for a, b in graph if a == "iso_mj.learners"}
     assert not from_learners & {"iso_mj.worlds", "iso_mj.envs", "iso_mj.sim", "iso_mj.experiment", "iso_mj.viz"}
     for world_side in ("iso_mj.worlds", "iso_mj.envs", "iso_mj.sim"):
+        # (iso_mj.rollout is allowed: a world's scripted policies implement its BatchPolicy)
         above = {b for a, b in graph if a == world_side} & {
-            "iso_mj.learners", "iso_mj.models", "iso_mj.experiment", "iso_mj.rollout", "iso_mj.viz", "iso_mj.cli"}
+            "iso_mj.learners", "iso_mj.models", "iso_mj.experiment", "iso_mj.viz", "iso_mj.cli"}
         assert not above, f"{world_side} imports {sorted(above)}: the worlds sit below them"
 
 
