@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from iso_mj import make_env
-from iso_mj.experiment.policies import resolve_policy, POLICY_HELP
+from iso_mj.experiment.policies import POLICY_HELP, mix_policy, resolve_policy
 from iso_mj.intent.dataset import collect_dataset
 from iso_mj.intent.gathering import (
     DETOUR,
@@ -17,9 +17,9 @@ from iso_mj.intent.gathering import (
     CheckpointMix,
     NavigationMix,
     NavigationMixParams,
-    mix_policy,
 )
 from iso_mj.intent.rules import NAVIGATION_INTENTS
+from iso_mj.worlds.navigation.task import MOVES
 from iso_mj.rollout import BatchPolicy, is_batch_policy
 
 
@@ -51,7 +51,7 @@ def test_mix_episodes_are_reproducible_and_differ_by_seed():
 def _one_robot_mix(**params):
     base = dict(p_wait=0.0, p_yield=0.0, p_seek=0.0, p_detour=0.0)
     base.update(params)
-    return NavigationMix(NavigationMixParams(**base))
+    return NavigationMix(NavigationMixParams(**base), moves=MOVES)
 
 
 def test_wait_stands_still_for_its_drawn_steps_then_resumes():
@@ -64,15 +64,13 @@ def test_wait_stands_still_for_its_drawn_steps_then_resumes():
     assert all((a == 0).all() for a in acts)
     assert (st.mode == WAIT).all()
     st.rng = np.random.default_rng(1)
-    no_wait = NavigationMix(NavigationMixParams(p_wait=0.0, p_yield=0.0, p_seek=0.0, p_detour=0.0))
+    no_wait = NavigationMix(NavigationMixParams(p_wait=0.0, p_yield=0.0, p_seek=0.0, p_detour=0.0), moves=MOVES)
     after = no_wait.actions(st, np.array([1, 2]), np.zeros((2, 2)), np.array([[5.0, 0], [-5.0, 0]]), rel, live)
     np.testing.assert_array_equal(after, [1, 2])  # its wait over, the base policy acts again
     assert (st.mode == GO).all()
 
 
 def test_yield_steps_round_a_near_robot_without_closing_in():
-    from iso_mj.worlds.navigation.task import MOVES
-
     mix = _one_robot_mix(p_yield=1.0, yield_steps=(6, 6), yield_keep=1.2)
     st = mix.new_state(2, np.random.default_rng(0))
     live = np.array([True, True])
@@ -89,8 +87,6 @@ def test_yield_steps_round_a_near_robot_without_closing_in():
 
 
 def test_detour_turns_away_from_the_current_heading():
-    from iso_mj.worlds.navigation.task import MOVES
-
     mix = _one_robot_mix(p_detour=1.0, detour_steps=(4, 4))
     for seed in range(6):
         st = mix.new_state(1, np.random.default_rng(seed))
@@ -118,7 +114,11 @@ class _Forward(BatchPolicy):
 
 def test_mix_over_a_batch_policy_runs_in_the_rollout():
     env = nav()
-    pol = CheckpointMix("navigation", NavigationMix(NavigationMixParams(p_wait=0.2, wait_steps=(6, 6))), _Forward(), env)
+    from iso_mj.worlds.navigation.mix import navigation_mix
+
+    pol = navigation_mix(env, _Forward())
+    assert isinstance(pol, CheckpointMix)
+    pol.mix = NavigationMix(NavigationMixParams(p_wait=0.2, wait_steps=(6, 6)), moves=MOVES)
     assert is_batch_policy(pol)
     ds = collect_dataset(env, pol, 1, 3, "mix:stub")
     assert (ds.actions == 0).any() and (ds.actions == 1).any()  # waits laid over the checkpoint's moves
@@ -148,7 +148,7 @@ def test_defense_hold_comes_to_rest_at_its_post():
     env = make_env("defense", n_agents=2, seed=0)
     env.reset(seed=1)
     mix = DefenseMix(DefenseMixParams(p_hold=1.0, hold_steps=(200, 200), p_support=0.0))
-    pol = ScriptedMix("defense", mix, heuristic_for("defense"))
+    pol = ScriptedMix(mix, heuristic_for("defense"))
     for _ in range(60):
         if not env.agents:
             break

@@ -37,6 +37,26 @@ def noisy(policy: Policy, epsilon: float) -> Policy:
     return act
 
 
+def mix_policy(env: MujocoParallelEnv, checkpoint: str | None = None) -> Policy | BatchPolicy:
+    """The data-gathering mix of `env`'s world (its spec's `mix`) over its heuristic, or (with
+    `checkpoint`, a run checkpoint's path) over that trained policy."""
+    from iso_mj.worlds import WORLDS
+
+    world = env.world_name
+    spec = WORLDS.get(world)
+    if spec is None or spec.mix is None:
+        have = ", ".join(sorted(name for name, s in WORLDS.items() if s.mix is not None))
+        raise ValueError(f"no data-gathering mix for world {world!r}; available: {have}")
+    inner = None
+    if checkpoint is not None:
+        if not Path(checkpoint).is_file():
+            raise ValueError(f"mix:{checkpoint}: no checkpoint file at {checkpoint}")
+        from iso_mj.experiment.checkpoints import load_policy
+
+        inner = load_policy(checkpoint, env)
+    return spec.mix(env, inner)
+
+
 def resolve_policy(spec: str, env: MujocoParallelEnv, explore: bool = False) -> Policy | BatchPolicy:
     """The policy called `spec` for `env`; a path loads a trained learner's checkpoint (greedy,
     or sampled with `explore`)."""
@@ -52,8 +72,6 @@ def resolve_policy(spec: str, env: MujocoParallelEnv, explore: bool = False) -> 
             raise ValueError(f"noisy policy: {epsilon!r} is not a number; use e.g. noisy:0.3") from None
         return noisy(heuristic_for(env.world_name), value)
     if spec == "mix" or spec.startswith("mix:"):  # data-gathering mixes (iso_mj.intent.gathering)
-        from iso_mj.intent.gathering import mix_policy
-
         return mix_policy(env, spec.partition(":")[2] or None)
     path = Path(spec)
     if path.exists():

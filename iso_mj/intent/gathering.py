@@ -39,7 +39,9 @@ world's heuristic (``mix``) or a trained checkpoint (``mix:PATH``): then the bas
 actions come from the checkpoint on the rollout's observation arrays, and the
 behaviours are computed from the same arrays (own velocity, goal offset, neighbour
 offsets of the observation layout), so a mix over a checkpoint is a batch policy of
-``iso_mj.rollout``.
+``iso_mj.rollout``. The mixes here work on plain arrays; a world binds its mix to its env
+in its folder (``iso_mj/worlds/<world>/mix.py``, the spec's ``mix``), and ``iso-mj``'s
+``mix[:PATH]`` policy reaches it through the registry (``iso_mj.experiment.policies``).
 
 Randomness: one ``np.random.Generator`` per world and episode, drawn at the episode's
 first step from the first robot's action space (seeded by the rollout layer), so a
@@ -59,7 +61,7 @@ import numpy as np
 
 from iso_mj.rollout import BatchPolicy
 
-__all__ = ["MIX_WORLDS", "CheckpointMix", "DefenseMix", "DefenseMixParams", "NavigationMix", "NavigationMixParams", "ScriptedMix", "mix_policy"]
+__all__ = ["CheckpointMix", "DefenseMix", "DefenseMixParams", "NavigationMix", "NavigationMixParams", "ScriptedMix"]
 
 # Modes of a robot in a mix (navigation).
 GO, WAIT, YIELD, SEEK, DETOUR = range(5)
@@ -115,16 +117,27 @@ class NavigationMix:
     ``actions(state, base, vel, to_goal, rel, live)``: base (n,) actions of the base
     policy; vel, to_goal (n, 2); rel (n, n, 2) positions of the others relative to each
     robot (rel[i, j] = p_j - p_i); live (n,) bool.  Returns (n,) actions.
+    `moves`: the world's (A, 2) velocity direction of each discrete action (0 = stay).
     """
 
-    def __init__(self, params: NavigationMixParams = NavigationMixParams()):
-        from iso_mj.worlds.navigation.task import MOVES
-
+    def __init__(self, params: NavigationMixParams = NavigationMixParams(), *, moves: np.ndarray):
         self.params = params
-        self.moves = MOVES
+        self.moves = np.asarray(moves, dtype=np.float64)
 
     def new_state(self, n: int, rng: np.random.Generator) -> _NavState:
         return _NavState(n, rng)
+
+    def env_actions(self, st: _NavState, base: dict, env) -> dict:
+        """`actions` on the env's arrays (positions, velocities, goals): the base policy's
+        action dict in, the mixed one out."""
+        agents, live = env.possible_agents, env.live
+        b = np.zeros(len(agents), dtype=np.int64)
+        for i, a in enumerate(agents):
+            if a in base:
+                b[i] = int(base[a])
+        rel = env.positions[None, :, :] - env.positions[:, None, :]
+        act = self.actions(st, b, env.velocities, env.goals - env.positions, rel, live)
+        return {a: int(act[i]) for i, a in enumerate(agents) if live[i]}
 
     def actions(self, st: _NavState, base: np.ndarray, vel: np.ndarray, to_goal: np.ndarray,
                 rel: np.ndarray, live: np.ndarray) -> np.ndarray:
@@ -223,6 +236,16 @@ class DefenseMix:
     def new_state(self, n: int, rng: np.random.Generator) -> _NavState:
         return _NavState(n, rng)
 
+    def env_actions(self, st: _NavState, base: dict, env) -> dict:
+        """`actions` with the base policy's action dict in and the mixed one out."""
+        agents, live = env.possible_agents, env.live
+        b = np.zeros((len(agents), 2))
+        for i, a in enumerate(agents):
+            if a in base:
+                b[i] = base[a]
+        act = self.actions(st, b, env)
+        return {a: act[i] for i, a in enumerate(agents) if live[i]}
+
     def _lead(self, i: int, pos: np.ndarray, q: np.ndarray, reach: float | None = None) -> int:
         """The team-mate nearest to defender i's nearest intruder, if it is nearer to it
         than i and within `reach` (default support_reach) of i; else -1."""
@@ -291,50 +314,31 @@ class DefenseMix:
 
 
 class ScriptedMix:
-    """A mix over a world's heuristic as a scripted policy ``policy(env) -> dict``."""
+    """A mix laid over a scripted base policy, as a scripted policy ``policy(env) -> dict``;
+    the mix's ``env_actions(state, base_actions, env)`` reads what it needs from the env."""
 
-    def __init__(self, world: str, mix: Any, base: Callable[[Any], dict]):
-        self.world, self.mix, self.base = world, mix, base
+    def __init__(self, mix: Any, base: Callable[[Any], dict]):
+        self.mix, self.base = mix, base
         self._states: "weakref.WeakKeyDictionary[Any, Any]" = weakref.WeakKeyDictionary()
 
     def __call__(self, env) -> dict:
         state = self._states.get(env)
         if state is None or env.step_count == 0:
             state = self._states[env] = self.mix.new_state(env.n_agents, _episode_rng(env))
-        base = self.base(env)
-        agents, live = env.possible_agents, env.live
-        if self.world == "navigation":
-            b = np.zeros(len(agents), dtype=np.int64)
-            for i, a in enumerate(agents):
-                if a in base:
-                    b[i] = int(base[a])
-            rel = env.positions[None, :, :] - env.positions[:, None, :]
-            act = self.mix.actions(state, b, env.velocities, env.goals - env.positions, rel, live)
-            return {a: int(act[i]) for i, a in enumerate(agents) if live[i]}
-        if self.world == "defense":
-            b = np.zeros((len(agents), 2))
-            for i, a in enumerate(agents):
-                if a in base:
-                    b[i] = base[a]
-            act = self.mix.actions(state, b, env)
-            return {a: act[i] for i, a in enumerate(agents) if live[i]}
-        raise ValueError(f"no mix for world {self.world!r}")
+        return self.mix.env_actions(state, self.base(env), env)
 
 
 class CheckpointMix(BatchPolicy):
     """A mix over a trained checkpoint, as a batch policy of ``iso_mj.rollout``: the
     checkpoint acts on the (K, N, d) observations, and the behaviours are computed from
-    the same arrays (navigation: own position, velocity and goal offset, un-scaled with
-    the observation layout). Each new episode of a world draws its generator from one
-    generator seeded with `seed`, in the order the episodes start."""
+    the same arrays: ``features(o)`` turns one world's (n, d) observations into the mix's
+    (vel, to_goal, rel) (the world's binding knows its observation layout). Each new
+    episode of a world draws its generator from one generator seeded with `seed`, in the
+    order the episodes start."""
 
-    def __init__(self, world: str, mix: Any, inner, env, seed: int = 0):
-        from iso_mj.worlds.navigation.task import observation_layout
-
-        if world != "navigation":
-            raise ValueError(f"mix over a checkpoint: no observation-level mix for world {world!r} (navigation only)")
-        self.world, self.mix, self.inner = world, mix, inner
-        self.scale = observation_layout(env.config).scale
+    def __init__(self, mix: Any, inner, features: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]],
+                 seed: int = 0):
+        self.mix, self.inner, self.features = mix, inner, features
         self.rng = np.random.default_rng(seed)
         self.states: list = []
         self.intent_probs = None
@@ -353,36 +357,11 @@ class CheckpointMix(BatchPolicy):
             self.start(len(obs))
         actions = np.asarray(self.inner.act(obs, masks, state)).astype(np.int64).copy()
         self.intent_probs = getattr(self.inner, "intent_probs", None)
-        scale = self.scale
         for k in range(len(obs)):
             n = obs.shape[1]
             if self.states[k] is None:
                 self.states[k] = self.mix.new_state(n, np.random.default_rng(int(self.rng.integers(2**63 - 1))))
-            o = obs[k].reshape(n, -1)
-            pos, vel, to_goal = o[:, 0:2] / scale[0:2], o[:, 2:4] / scale[2:4], o[:, 4:6] / scale[4:6]
-            rel = pos[None, :, :] - pos[:, None, :]
+            vel, to_goal, rel = self.features(obs[k].reshape(n, -1))
             actions[k] = self.mix.actions(self.states[k], actions[k], vel, to_goal, rel, masks[k].astype(bool))
         return actions
 
-
-MIX_WORLDS = ("navigation", "defense")
-
-
-def mix_policy(env, checkpoint: str | None = None):
-    """The mix of `env`'s world over its heuristic, or (with `checkpoint`, a run
-    checkpoint's path) over that trained policy."""
-    from iso_mj.worlds.scripted import heuristic_for
-
-    world = env.world_name
-    if world not in MIX_WORLDS:
-        raise ValueError(f"no data-gathering mix for world {world!r}; available: {', '.join(MIX_WORLDS)}")
-    mix = {"navigation": NavigationMix, "defense": DefenseMix}[world]()
-    if checkpoint is None:
-        return ScriptedMix(world, mix, heuristic_for(world))
-    from pathlib import Path
-
-    from iso_mj.experiment.checkpoints import load_policy
-
-    if not Path(checkpoint).is_file():
-        raise ValueError(f"mix:{checkpoint}: no checkpoint file at {checkpoint}")
-    return CheckpointMix(world, mix, load_policy(checkpoint, env), env)

@@ -27,6 +27,8 @@ class WorldSpec:
     heuristic: the scripted reference policy, or None.
     labels: the labeller binding (iso_mj.intent.quality.LabelBinding: auto-check, second
         labeller, online labeller), or None for a world without intents.
+    mix: the data-gathering mix, ``mix(env, inner=None)``: over the heuristic, or over a
+        trained batch policy `inner` (iso_mj.intent.gathering; `--policy mix[:PATH]`).
     event_info_keys: episode-stat counter -> the per-robot info key that says which robots
         an event concerns (a count > 0, or a flag that turned on); viz marks them.
     viz_points: Rerun entity name -> env attribute holding positions ((2,), (k, 2) or
@@ -40,6 +42,7 @@ class WorldSpec:
     config_class: type[WorldConfig]
     heuristic: Policy | None = None
     labels: LabelBinding | None = None
+    mix: Callable[..., object] | None = None
     event_info_keys: Mapping[str, str] = field(default_factory=dict)
     viz_points: Mapping[str, str] = field(default_factory=dict)
 

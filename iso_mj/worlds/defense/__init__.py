@@ -3,6 +3,7 @@
 from iso_mj.config import DefenseConfig
 from iso_mj.worlds.defense.heuristic import defense_heuristic
 from iso_mj.worlds.defense.labels import LABELS
+from iso_mj.worlds.defense.mix import defense_mix
 from iso_mj.worlds.defense.task import DefenseEnv
 from iso_mj.worlds.spec import WorldSpec
 
@@ -12,6 +13,7 @@ SPEC = WorldSpec(
     config_class=DefenseConfig,
     heuristic=defense_heuristic,
     labels=LABELS,
+    mix=defense_mix,
     event_info_keys={"interceptions": "interceptions"},
     viz_points={"intruders": "intruder_positions"},
 )

@@ -3,6 +3,7 @@
 from iso_mj.config import NavigationConfig
 from iso_mj.worlds.navigation.heuristic import navigation_heuristic
 from iso_mj.worlds.navigation.labels import LABELS
+from iso_mj.worlds.navigation.mix import navigation_mix
 from iso_mj.worlds.navigation.task import NavigationEnv
 from iso_mj.worlds.spec import WorldSpec
 
@@ -12,6 +13,7 @@ SPEC = WorldSpec(
     config_class=NavigationConfig,
     heuristic=navigation_heuristic,
     labels=LABELS,
+    mix=navigation_mix,
     event_info_keys={"collisions": "collisions", "targets_reached": "reached"},
     viz_points={"targets": "goals"},
 )
