@@ -12,7 +12,7 @@ when ``threads`` > 1).  Per step it
 3. every ``eval_every`` env steps evaluates on separate worlds with a fixed set of
    evaluation seeds (also from the run seed, disjoint stream), twice: greedy actions
    (``tsr``, ``acr``: the headline figures) and sampled ones (``tsr_sampled``,
-   ``acr_sampled``), writes one line of ``metrics.jsonl`` and a checkpoint.
+   ``acr_sampled``), emits the record (``metrics.jsonl`` gets one line) and writes a checkpoint.
 
 Exact resume.  An env's mid-episode state cannot be saved for an arbitrary ParallelEnv,
 so at every checkpoint the training worlds start new episodes (the interrupted episodes
@@ -128,7 +128,9 @@ class Runner:
 
     def _emit(self, event: str, payload: dict) -> None:
         for cb in self.subscribers:
-            getattr(cb, event)(payload)
+            handler = getattr(cb, event, None)  # a duck-typed subscriber needs only the hooks it uses
+            if handler is not None:
+                handler(payload)
 
     def resolved_config(self) -> dict:
         return {"learner": self.learner_name, "learner_config": self.learner_cfg.model_dump(mode="json"),
