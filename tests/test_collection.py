@@ -19,6 +19,11 @@ from iso_mj.experiment.evaluation import run_episodes
 FAR = np.array([[-6.0 + 1.3 * (r % 5), 5.0 + 1.3 * (r // 5)] for r in range(10)])  # out of the way
 
 
+def terms_of(info):
+    """One robot's reward terms of a step, by name, from its flat `reward/<term>` infos."""
+    return {term: info[f"reward/{term}"] for term in REWARD_TERMS}
+
+
 def test_make_env_spaces_and_intents():
     env = make_env("collection", n_agents=6, seed=0)
     assert env.name == "collection_v1" and env.frame_skip == 10
@@ -327,7 +332,7 @@ def _run(env, actions, steps):
     for _ in range(steps):
         _, rewards, _, _, infos = env.step(actions)
         for i, agent in enumerate(env.possible_agents):
-            terms = infos[agent]["reward_terms"]
+            terms = terms_of(infos[agent])
             assert rewards[agent] == pytest.approx(sum(terms.values()))
             for term in REWARD_TERMS:
                 total[term][i] += terms[term]
@@ -380,7 +385,7 @@ def test_reward_terms_are_named_in_infos_and_episode_stats():
     _, rewards, _, _, infos = env.step({a: FORWARD for a in env.agents})
     assert set(env.reward_terms) == set(REWARD_TERMS)  # the team's sums of the last step, by term
     for term in REWARD_TERMS:
-        assert env.reward_terms[term] == pytest.approx(sum(info["reward_terms"][term] for info in infos.values()))
+        assert env.reward_terms[term] == pytest.approx(sum(info[f"reward/{term}"] for info in infos.values()))
     assert sum(env.reward_terms.values()) == pytest.approx(sum(rewards.values()))
 
 
@@ -406,7 +411,7 @@ def test_shaping_is_potential_based_over_an_episode():
         _, _, _, _, infos = env.step(collection_heuristic(env))
         after = env.shaping_potentials()
         for i, agent in enumerate(env.possible_agents):
-            terms = infos[agent]["reward_terms"]
+            terms = terms_of(infos[agent])
             assert terms["approach"] == pytest.approx(after[0, i] - before[0, i], abs=1e-12)
             assert terms["carry"] == pytest.approx(after[1, i] - before[1, i], abs=1e-12)
             total["approach"][i] += terms["approach"]
@@ -429,8 +434,8 @@ def test_shaping_pays_approach_and_carry_progress_and_never_punishes_grip_or_del
     reach = lambda: np.linalg.norm(env.resource_positions[4] - env.positions[0]) - 0.2 - 0.28  # noqa: E731
     before = reach()
     _, rewards, _, _, infos = env.step({"robot_0": FORWARD} | idle)
-    assert infos["robot_0"]["reward_terms"]["approach"] == pytest.approx(0.5 * (before - reach()), abs=1e-9)
-    assert infos["robot_0"]["reward_terms"]["approach"] > 0.0 and infos["robot_0"]["reward_terms"]["carry"] == 0.0
+    assert infos["robot_0"]["reward/approach"] == pytest.approx(0.5 * (before - reach()), abs=1e-9)
+    assert infos["robot_0"]["reward/approach"] > 0.0 and infos["robot_0"]["reward/carry"] == 0.0
     for _ in range(10):
         if env.pad_contacts()[0, 4]:
             break
@@ -440,7 +445,7 @@ def test_shaping_pays_approach_and_carry_progress_and_never_punishes_grip_or_del
     gap = np.linalg.norm(env.resource_positions[4]) - env.config.depot_radius
     _, _, _, _, infos = env.step({"robot_0": GRIP} | idle)
     assert env.grip[0] == 4
-    terms = infos["robot_0"]["reward_terms"]
+    terms = terms_of(infos["robot_0"])
     assert terms["approach"] >= -1e-3  # a grip never lowers the approach potential ...
     assert terms["carry"] == pytest.approx(0.5 * (env._carry_span - gap), abs=0.02)  # ... and raises carry's
     for _ in range(3):
@@ -448,15 +453,15 @@ def test_shaping_pays_approach_and_carry_progress_and_never_punishes_grip_or_del
     prev = np.linalg.norm(env.resource_positions[4]) - env.config.depot_radius
     _, _, _, _, infos = env.step({"robot_0": FORWARD} | idle)
     now = np.linalg.norm(env.resource_positions[4]) - env.config.depot_radius
-    assert now < prev and infos["robot_0"]["reward_terms"]["carry"] == pytest.approx(0.5 * (prev - now), abs=1e-9)
+    assert now < prev and infos["robot_0"]["reward/carry"] == pytest.approx(0.5 * (prev - now), abs=1e-9)
     for _ in range(30):
         _, _, _, _, infos = env.step({"robot_0": FORWARD} | idle)
         if env.delivered[4]:
             break
     assert env.delivered[4]
     for agent in ("robot_0", "robot_1"):  # the delivery raises every robot's potentials
-        assert infos[agent]["reward_terms"]["approach"] > 0.0 and infos[agent]["reward_terms"]["carry"] >= 0.0
-    assert infos["robot_0"]["reward_terms"]["delivery"] == pytest.approx(5.0)
+        assert infos[agent]["reward/approach"] > 0.0 and infos[agent]["reward/carry"] >= 0.0
+    assert infos["robot_0"]["reward/delivery"] == pytest.approx(5.0)
 
 
 # --------------------------------------------------------------------------- presets

@@ -13,6 +13,6 @@ SPEC = WorldSpec(
     heuristic=collection_heuristic,
     labels=LABELS,
     # A delivery pays its holders (or, pushed in, everyone), coop the robots of a pair.
-    event_info_keys={"delivered": "reward_terms.delivery", "coop_steps": "reward_terms.coop"},
+    event_info_keys={"delivered": "reward/delivery", "coop_steps": "reward/coop"},
     viz_points={"resources": "resource_positions", "depot": "depot"},
 )

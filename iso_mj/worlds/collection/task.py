@@ -18,7 +18,7 @@
 | Termination | none per robot; the episode ends for everyone on success |
 | Truncation | after `max_steps` (600) env steps |
 | Success | every resource delivered |
-| Infos | per robot: `position`, `velocity` (2,), `heading` (yaw, rad), `grip` (index of the gripped resource, -1 for none), `nearest_distance` (to the nearest other robot, inf when alone), `reward_terms` (this step's reward by term: step, delivery, coop, approach, carry; they sum to the reward; `env.reward_terms` has the team's sums of the last step); shared arrays: `resource_positions` (R, 2), `delivered` (R,), `heavy` (R,), `depot` (2,). `env.episode_stats` has `return_<term>` (the team's return of each term) beside `return`, `delivered` and `coop_steps` (robot-steps paid by coop) |
+| Infos | per robot: `position`, `velocity` (2,), `heading` (yaw, rad), `grip` (index of the gripped resource, -1 for none), `nearest_distance` (to the nearest other robot, inf when alone), `reward/<term>` (this step's reward by term, one flat number each, so TorchRL's wrapper can stack infos: `reward/step`, `reward/delivery`, `reward/coop`, `reward/approach`, `reward/carry`; they sum to the reward; `env.reward_terms` has the team's sums of the last step); shared arrays: `resource_positions` (R, 2), `delivered` (R,), `heavy` (R,), `depot` (2,). `env.episode_stats` has `return_<term>` (the team's return of each term) beside `return`, `delivered` and `coop_steps` (robot-steps paid by coop) |
 | Presets | a difficulty ladder from the config (`n_resources`, `n_heavy`, `arena_size`, `max_steps`): `scenarios/collection-easy.yaml` (4 light resources, 10 m arena, 400 steps), the default `scenarios/collection.yaml`, `scenarios/collection-hard.yaml` (12 resources, 5 heavy, 18 m, 800 steps); a preset lists only what it changes from the default; `make_env("collection-easy", ...)`, `iso-mj env collection-easy`, `--scenario collection-easy` |
 | Intents | Collect, Transport, Cooperate, Explore; with `intent_labels`, `infos[agent]["intent"]` is the online rule label (`iso_mj.intent.rules.CollectionLabeller`, an index into `env.intents`) |
 
@@ -43,7 +43,7 @@ from iso_mj.worlds.rewards import NamedRewards
 
 STOP, FORWARD, BACKWARD, LEFT, RIGHT, GRIP, RELEASE = range(7)
 N_ACTIONS = 7
-REWARD_TERMS = ("step", "delivery", "coop", "approach", "carry")  # infos["reward_terms"], episode_stats["return_<term>"]
+REWARD_TERMS = ("step", "delivery", "coop", "approach", "carry")  # infos["reward/<term>"], episode_stats["return_<term>"]
 MAX_SPEED = 1.5  # m/s, for scaling observations
 MAX_YAW_RATE = 3.0  # rad/s
 OBS_CLIP = 2.0
@@ -366,7 +366,7 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
                 "heading": headings[i],
                 "grip": grips[i],
                 "nearest_distance": near[i],
-                "reward_terms": {term: values[i] for term, values in terms.items()},
+                **{f"reward/{term}": values[i] for term, values in terms.items()},
                 **shared,
             }
             for i in range(self._n)
