@@ -34,14 +34,22 @@ _SCALARS = (int, float, str, bool)
 
 def cli_type(annotation: Any) -> Any | None:
     """The type typer parses for a field of type `annotation` (None inside an Optional is
-    dropped; Literal stays, a choice), or None where the CLI has no form for it."""
+    dropped; a Literal of strings is a str, its choices said in the help), or None where the
+    CLI has no form for it."""
     origin = typing.get_origin(annotation)
     if origin in (Union, types.UnionType):
         args = [a for a in typing.get_args(annotation) if a is not type(None)]
         return cli_type(args[0]) if len(args) == 1 else None
-    if origin is Literal:
-        return annotation if all(isinstance(a, str) for a in typing.get_args(annotation)) else None
+    if origin is Literal:  # parsed as str and checked by the model: its error is one line naming the choices
+        return str if all(isinstance(a, str) for a in typing.get_args(annotation)) else None
     return annotation if annotation in _SCALARS else None
+
+
+def _choices(annotation: Any) -> tuple[str, ...]:
+    """The values of a Literal (inside an Optional too), else ()."""
+    if typing.get_origin(annotation) in (Union, types.UnionType):
+        return next((c for c in map(_choices, typing.get_args(annotation)) if c), ())
+    return typing.get_args(annotation) if typing.get_origin(annotation) is Literal else ()
 
 
 def default_text(model: type[BaseModel], name: str) -> str:
@@ -87,7 +95,11 @@ def model_options(
                 continue  # no CLI form: --set
             flag = "--" + field.replace("_", "-")
             decls = names.get(field, (f"{flag}/--no-{field.replace('_', '-')}",) if typ is bool else (flag,))
-            option = typer.Option(None, *decls, help=info.description or "",
+            help_text = info.description or ""
+            choices = _choices(info.annotation)
+            if choices and not all(c in help_text for c in choices):
+                help_text += " One of: " + ", ".join(choices) + "."
+            option = typer.Option(None, *decls, help=help_text,
                                   show_default=defaults.get(field, default_text(model, field)))
             key = f"{param}__{field}"
             generated[key] = field

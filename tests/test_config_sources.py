@@ -90,6 +90,8 @@ def test_old_spellings_still_work_and_errors_are_one_line(tmp_path):
         "greater than or equal to 1", ">= 1"), bad.stderr
     bad = cli.invoke(app, ["gain", "train", "--data", str(tmp_path / "none.npz"), "--out", str(tmp_path / "g"), "--heads", "3"])
     assert bad.exit_code == 2 and bad.stderr.count("\n") == 1 and "divisible" in bad.stderr, bad.stderr
+    bad = cli.invoke(app, ["gain", "train", "--data", "x.npz", "--out", str(tmp_path / "g"), "--attention", "star"])
+    assert bad.exit_code == 2 and bad.stderr.count("\n") == 1 and "'star'" in bad.stderr and "'mlp'" in bad.stderr, bad.stderr
 
 
 class _Toy(BaseModel):
