@@ -69,7 +69,7 @@ from scipy.spatial.distance import squareform
 
 from iso_mj.atomic import atomic_write
 from iso_mj.intent.checks import CheckResult, summarise_checks
-from iso_mj.intent.kernels import defense_features_kernel, nearest_centroids
+from iso_mj.intent.kernels import defense_features_kernel, frame_costs, nearest_centroids, nearest_from_costs
 from iso_mj.intent.rules import NO_LABEL
 
 DEFENSE_INTENTS: tuple[str, ...] = ("Intercept", "Patrol", "Support", "Retreat", "Hold")
@@ -507,10 +507,12 @@ class DefenseClusterLabeller:
 
 
 class DefenseOnlineLabeller:
-    """Online defense labels: the last Tw scaled feature frames per defender, each step's
-    windows matched to the fitted centroids by DTW (``kernels.nearest_centroids``, which
-    tries each robot's previous cluster first). Equal to
-    ``DefenseClusterLabeller.label_trajectory`` on the same data."""
+    """Online defense labels: each step's windows (the last Tw frames per defender) matched
+    to the fitted centroids by DTW. A frame's DTW cell costs against every centroid frame
+    are computed once, when it arrives (``kernels.frame_costs``), and kept in a ring of Tw
+    slots; each step then runs only the recursion, for all centroids at once
+    (``kernels.nearest_from_costs``). Equal to ``DefenseClusterLabeller.label_trajectory``
+    on the same data."""
 
     def __init__(
         self,
@@ -524,16 +526,14 @@ class DefenseOnlineLabeller:
         self.params = labeller.params
         self.n_agents = n_agents
         self.base = np.array(base, dtype=float).reshape(2)
-        w = self.params.window
-        # Each frame is written twice, at t % Tw and t % Tw + Tw, so that the last Tw frames
-        # are always the contiguous rows t % Tw + 1 ... t % Tw + Tw: no copy per step.
-        self._frames = np.zeros((2 * w, n_agents, len(FEATURE_NAMES)))
+        w, k = self.params.window, len(labeller.centroids)
+        self._centroids_t = np.ascontiguousarray(labeller.scaled_centroids().transpose(1, 2, 0))  # (Tw, 5, k)
+        self._costs = np.zeros((n_agents, w, w, k))  # [robot, ring slot, centroid frame, centroid]
+        self._new_costs = np.zeros((n_agents, w, k))
         self._raw = np.zeros((1, n_agents, len(FEATURE_NAMES)))
-        self._ends = np.zeros(1, dtype=np.int64)
-        self._clusters = np.zeros((1, n_agents), dtype=np.int64)
+        self._clusters = np.zeros(n_agents, dtype=np.int64)
         self._t = 0
         self._all_alive = np.ones(n_agents, dtype=bool)
-        self._centroids = labeller.scaled_centroids()
         p = self.params
         self._constants = (p.approach_speed, p.support_radius, p.no_intruder_distance, _TINY)
 
@@ -566,17 +566,16 @@ class DefenseOnlineLabeller:
             alive.reshape(1, n), self.base, *self._constants, self._raw,
         )
         w, lab = self.params.window, self.labeller
+        frame = (self._raw[0] - lab.mean) / lab.std
         slot = self._t % w
-        frames = self._frames
-        np.divide(self._raw[0] - lab.mean, lab.std, out=frames[slot])
+        frame_costs(frame, self._centroids_t, self._new_costs)
         if self._t == 0:
-            frames[:] = frames[slot]  # same edge padding as sliding_windows
+            self._costs[:] = self._new_costs[:, None]  # same edge padding as sliding_windows
         else:
-            frames[slot + w] = frames[slot]
+            self._costs[:, slot] = self._new_costs
         self._t += 1
-        self._ends[0] = slot + w
-        nearest_centroids(frames, self._ends, self._centroids, self._clusters[0], self._clusters)
-        labels = lab.names[self._clusters[0]]
+        nearest_from_costs(self._costs, self._t % w, self._clusters)
+        labels = lab.names[self._clusters]
         labels[~alive] = NO_LABEL
         return labels
 

@@ -235,3 +235,59 @@ def navigation_labels_kernel(
             label = -1
         out[i] = label
     return (ptr + 1) % H
+
+
+@numba.njit(cache=True, nogil=True)
+def frame_costs(frame: np.ndarray, centroids_t: np.ndarray, out: np.ndarray) -> None:
+    """The DTW cell costs of one new frame: out[i, j, c] = squared distance of robot i's
+    scaled frame (n, F) to frame j of centroid c; centroids_t (W, F, k) is the centroids
+    transposed so that the loop over centroids is the inner, contiguous one. Each cost is
+    summed over features in order, as `_dtw_within` and dtaidistance do."""
+    n, F = frame.shape
+    W, k = centroids_t.shape[0], centroids_t.shape[2]
+    for i in range(n):
+        for j in range(W):
+            for c in range(k):
+                out[i, j, c] = 0.0
+            for f in range(F):
+                x = frame[i, f]
+                for c in range(k):
+                    e = x - centroids_t[j, f, c]
+                    out[i, j, c] += e * e
+
+
+@numba.njit(cache=True, nogil=True)
+def nearest_from_costs(costs: np.ndarray, oldest: int, out: np.ndarray) -> None:
+    """Nearest centroid of each robot's window from cached cell costs.
+
+    costs (n, W, W, k): a ring over the window's frames (slot `oldest` holds its first),
+    each slot the `frame_costs` of that frame. The DTW recursion runs for all k centroids at
+    once (the inner loop, which the compiler vectorises), with the same additions and
+    minima as `_dtw_within`, so the distances, and the argmin (ties to the lower index), are
+    the same; costs are computed once per frame instead of once per window it is in (Tw).
+    """
+    n, W, k = costs.shape[0], costs.shape[1], costs.shape[3]
+    rows = np.empty((2, W + 1, k))  # the previous and the current DP row, by parity
+    for i in range(n):
+        rows[0, 0, :] = 0.0
+        rows[0, 1:, :] = np.inf
+        p = 0
+        for r in range(W):
+            cost = costs[i, (oldest + r) % W]
+            prev, cur = rows[p], rows[1 - p]
+            cur[0, :] = np.inf
+            for j in range(W):
+                # Rows taken as 1-D views and the minima as selects: the loop over
+                # centroids then compiles to packed vminpd / vaddpd.
+                diagonal, up, left, here, cell = prev[j], prev[j + 1], cur[j], cur[j + 1], cost[j]
+                for c in range(k):
+                    low = up[c] if up[c] < diagonal[c] else diagonal[c]
+                    low = left[c] if left[c] < low else low
+                    here[c] = cell[c] + low
+            p = 1 - p
+        best, chosen = np.inf, 0
+        for c in range(k):
+            d = np.sqrt(rows[p, W, c])
+            if d < best:
+                best, chosen = d, c
+        out[i] = chosen
