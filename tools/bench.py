@@ -2,10 +2,19 @@
 
     python tools/bench.py            # every section
     python tools/bench.py env mpe    # some sections
+    python tools/bench.py overhead --n 10 --profile
+    python tools/bench.py scale --steps 200
 
 Sections:
   env   env overhead: time per env.step / (frame_skip x time of a raw mj_step on the same
         compiled model, replaying the same controls from the same state). Goal <= 1.3.
+  overhead  the same ratio for every registered world at one n (--n, 10 by default), intent
+        labels on (the default) and off, side by side; --profile adds cProfile's top
+        functions of env.step per world (labels on), to see where the Python time goes.
+  scale navigation and defense past the paper: the presets <world>-n20, -n100, -n200 (arena
+        side 2.5 n = 50, 250, 500 m, the paper's Table 11 rule):
+        env steps/s, the overhead ratio, and GAIN's sparse (k = 8) forward time on that
+        env's observations and positions, batch 1 (acting) and 32, one torch thread.
   rec   Rerun replay recording: env steps/s with a ReplayRecorder logging every step (poses,
         trails, rewards, events, true intents; flushes included) over steps/s without. Goal <= 2x.
   mpe   env steps/s against PettingZoo MPE's simple_spread (package mpe2) at the same N,
@@ -97,6 +106,99 @@ def bench_env_overhead(world: str, sizes: list[int], steps: int, repeats: int) -
             print(f"{n:>5} {label:>14} {best_env * 1e6:>12.1f} {best_raw * 1e6:>10.1f} {best_env / best_raw:>7.2f}")
 
 
+def measure_overhead(env, steps: int, repeats: int) -> tuple[float, float]:
+    """(best seconds per env.step, best seconds per frame_skip raw mj_steps), interleaved rounds."""
+    actions = random_action_dicts(env, 256, seed=env.n_agents)
+    best_env, best_raw = np.inf, np.inf
+    for r in range(repeats):
+        per_env, controls, start = time_env_steps(env, actions, steps, seed=r)
+        per_raw = time_raw_physics(env, controls, start)
+        best_env, best_raw = min(best_env, per_env), min(best_raw, per_raw)
+    return best_env, best_raw
+
+
+def bench_overhead_all_worlds(n: int, steps: int, repeats: int, profile: bool) -> None:
+    """Every registered world at `n`, labels on and off, side by side in one run."""
+    from iso_mj.worlds import WORLDS
+
+    print(f"\n## env overhead at n = {n}: env.step / (frame_skip x raw mj_step), goal <= 1.3 with labels on")
+    print(f"{'world':>11} {'labels':>7} {'env.step us':>12} {'raw us':>10} {'ratio':>7}")
+    for world in WORLDS:
+        for labels in (True, False):
+            env = make_env(world, n_agents=n, seed=0, max_steps=100_000, intent_labels=labels)
+            per_env, per_raw = measure_overhead(env, steps, repeats)
+            print(f"{world:>11} {'on' if labels else 'off':>7} {per_env * 1e6:>12.1f} {per_raw * 1e6:>10.1f} "
+                  f"{per_env / per_raw:>7.2f}", flush=True)
+    if profile:
+        import cProfile
+        import pstats
+
+        for world in WORLDS:
+            env = make_env(world, n_agents=n, seed=0, max_steps=100_000, intent_labels=True)
+            actions = random_action_dicts(env, 256, seed=n)
+            time_env_steps(env, actions, 50, seed=0)  # warm (compiled kernels, caches)
+            profiler = cProfile.Profile()
+            profiler.enable()
+            time_env_steps(env, actions, steps, seed=0)
+            profiler.disable()
+            print(f"\n### {world}, n = {n}, labels on: cProfile of {steps} env steps, top functions by own time")
+            pstats.Stats(profiler, stream=sys.stdout).sort_stats("tottime").print_stats(15)
+
+
+def scaled_env(world: str, n: int):
+    """The world at n robots as the shipped preset `<world>-n<n>` (20, 100, 200): arena side
+    2.5 n, the paper's Table 11 rule, and the rest scaled as each preset's YAML says."""
+    from iso_mj.worlds.registry import presets
+
+    name = f"{world}-n{n}"
+    if name not in presets(world):
+        raise SystemExit(f"bench scale: no preset {name!r}; scaled presets: {', '.join(presets(world))}")
+    return make_env(name, max_steps=100_000)
+
+
+def gain_forward_seconds(env, batch: int, repeats: int) -> float:
+    """Median seconds of one GAIN forward_step (sparse attention, k = 8, Table 5 sizes) on
+    `batch` copies of env's current observations and positions, without gradients."""
+    import statistics
+
+    import torch
+
+    from iso_mj.models.gain import GAIN, GAINConfig
+
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    obs_dim = env.observation_space(env.possible_agents[0]).shape[0]
+    model = GAIN(GAINConfig(obs_dim=obs_dim, n_intents=len(env.intents), attention="sparse", sparse_k=8)).eval()
+    obs, _ = env.reset(seed=0)
+    o = torch.as_tensor(np.stack([obs[a] for a in env.possible_agents]))[None].expand(batch, -1, -1).contiguous()
+    pos = torch.as_tensor(np.asarray(env.positions), dtype=torch.float32)[None].expand(batch, -1, -1).contiguous()
+    times = []
+    with torch.no_grad():
+        hidden = model.forward_step(o, None, positions=pos).hidden  # warm-up
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            hidden = model.forward_step(o, hidden, positions=pos).hidden
+            times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def bench_scale(sizes: list[int], steps: int, repeats: int) -> None:
+    print("\n## scale: navigation and defense at n = 20, 100, 200, arena side 2.5 n (paper Table 11), "
+          "random actions, labels on; GAIN sparse (k = 8) forward, one thread")
+    print(f"{'world':>11} {'n':>4} {'arena m':>8} {'build s':>8} {'steps/s':>8} {'overhead':>9} "
+          f"{'GAIN B=1 ms':>12} {'GAIN B=32 ms':>13}")
+    for world in ("navigation", "defense"):
+        for n in sizes:
+            t0 = time.perf_counter()
+            env = scaled_env(world, n)
+            built = time.perf_counter() - t0
+            per_env, per_raw = measure_overhead(env, steps, repeats)
+            g1 = gain_forward_seconds(env, 1, max(3, repeats))
+            g32 = gain_forward_seconds(env, 32, max(3, repeats))
+            print(f"{world:>11} {n:>4} {env.config.arena_size:>8.0f} {built:>8.1f} {1 / per_env:>8,.0f} "
+                  f"{per_env / per_raw:>9.2f} {g1 * 1e3:>12.2f} {g32 * 1e3:>13.2f}", flush=True)
+
+
 def bench_against_mpe(sizes: list[int], steps: int, repeats: int) -> None:
     from iso_mj.envs.external import simple_spread_module
 
@@ -186,9 +288,13 @@ def bench_recording(cases: list[tuple[str, int]], steps: int, repeats: int) -> N
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("sections", nargs="*", default=["env", "rec", "mpe", "gain"], help="env, rec, mpe, gain")
+    parser.add_argument("sections", nargs="*", default=["env", "overhead", "rec", "mpe", "gain", "scale"],
+                        help="env, overhead, rec, mpe, gain, scale")
     parser.add_argument("--steps", type=int, default=2000, help="env steps per measurement")
     parser.add_argument("--repeats", type=int, default=3, help="interleaved rounds; the best is kept")
+    parser.add_argument("--n", type=int, default=10, help="robots per world in the overhead section")
+    parser.add_argument("--profile", action="store_true", help="overhead: cProfile env.step of every world")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[20, 100, 200], help="robots in the scale section")
     args = parser.parse_args()
     pin_to_one_core()
     print(f"iso-mj benchmarks, one core, mujoco {mujoco.__version__}, numpy {np.__version__}")
@@ -196,6 +302,8 @@ def main() -> None:
         bench_env_overhead("navigation", [4, 10, 20], args.steps, args.repeats)
         bench_env_overhead("defense", [15], args.steps, args.repeats)  # the paper's largest n
         bench_env_overhead("collection", [12], args.steps, args.repeats)  # the paper's largest n
+    if "overhead" in args.sections:
+        bench_overhead_all_worlds(args.n, args.steps, args.repeats, args.profile)
     if "rec" in args.sections:
         bench_recording([("navigation", 10), ("collection", 12), ("defense", 15)], args.steps, args.repeats)
     if "mpe" in args.sections:
@@ -205,6 +313,8 @@ def main() -> None:
         # that torch's allocator state is not shared with the sections above.
         print("\n## GAIN forward + backward (tools/bench_gain.py)", flush=True)
         subprocess.run([sys.executable, str(Path(__file__).with_name("bench_gain.py"))], check=True)
+    if "scale" in args.sections:
+        bench_scale(args.sizes, max(50, args.steps // 10), args.repeats)
 
 
 if __name__ == "__main__":
