@@ -30,6 +30,14 @@ def test_wheel_holds_the_data_folders(wheel):
                 assert f"iso_mj/{shipped}/{file.name}" in names, file
 
 
+def test_wheel_holds_every_module(wheel):
+    """Every module of the checkout ships (pyproject lists the packages by hand: one left out,
+    as iso_mj.rollout once was, breaks only an installed copy)."""
+    names = set(zipfile.ZipFile(wheel).namelist())
+    missing = [str(p.relative_to(ROOT)) for p in (ROOT / "iso_mj").rglob("*.py") if str(p.relative_to(ROOT)) not in names]
+    assert not missing, f"not in the wheel (add their package to pyproject.toml): {missing}"
+
+
 def test_installed_wheel_runs_outside_the_checkout(wheel, tmp_path):
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
