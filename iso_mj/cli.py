@@ -517,32 +517,59 @@ def record_command(
     policy: str = typer.Option("heuristic", "--policy", "-p", help="heuristic | random | noisy[:EPS] | PATH to a training checkpoint"),
     episodes: int = typer.Option(2, "--episodes", "-e", min=1, help="Episodes to record."),
     seed: int = typer.Option(0, "--seed", help="Seed of the first episode (episode k uses seed + k)."),
-    out: str = typer.Option("replay.rrd", "--out", "-o", help="The .rrd file to write (its folder must exist)."),
+    out: str | None = typer.Option(None, "--out", "-o", help="The .rrd replay to write (its folder must exist); replay.rrd unless only --video is given."),
+    video: str | None = typer.Option(None, "--video", help="Write an .mp4 of the episodes too (without --out: instead of the replay), the arena seen from above."),
+    camera: bool = typer.Option(False, "--camera", help="Put the same top-down camera images (JPEG) in the replay, at camera/overview."),
     overrides: list[str] = typer.Option(None, "--set", help="Config override key=value (repeatable)."),
     world_options: dict[str, Any] | None = None,  # --agents, if given (filled by model_options)
 ) -> None:
     """Record episodes of a policy to a Rerun replay (.rrd), off-screen: scene meshes, poses,
-    trails, targets, events, rewards and true (and, for a checkpoint, predicted) intents."""
+    trails, targets, events, rewards and true (and, for a checkpoint, predicted) intents; and/or
+    to a video (--video out.mp4). Every output path is checked before anything is written."""
+    import contextlib
+    import os
+    import sys
+
+    replay = out if out is not None else (None if video is not None else "replay.rrd")
+    if camera and replay is None:
+        _fail(ValueError("--camera puts camera images in the .rrd replay; give --out too, or leave --camera out"))
+    render = video is not None or camera
+    if render:  # MuJoCo picks its OpenGL back end when first imported: EGL off-screen on Linux
+        os.environ.setdefault("MUJOCO_GL", "egl" if sys.platform.startswith("linux") else "enable")
     from iso_mj.config import ConfigError
     from iso_mj.worlds import make_env
     from iso_mj.experiment.policies import resolve_policy
 
+    writer = recorder = None
     try:
-        env = make_env(scenario, seed=seed, **{**(world_options or {}), **parse_overrides(overrides)})
+        env = make_env(scenario, seed=seed, render_mode="rgb_array" if render else None,
+                       **{**(world_options or {}), **parse_overrides(overrides)})
         act = resolve_policy(policy, env)
-        from iso_mj.viz.rerun import ReplayRecorder, record_episodes
+        if render:
+            env.render()  # no OpenGL back end fails here (RenderError), before any file is made
+            from iso_mj.viz.video import VideoFrames, VideoWriter, record_video
 
-        recorder = ReplayRecorder(out, env)
+            writer = VideoWriter(video, env.metadata["render_fps"]) if video is not None else None
+        if replay is not None:
+            from iso_mj.viz.rerun import ReplayRecorder, record_episodes
+
+            recorder = ReplayRecorder(replay, env, camera=camera)  # the first file written
     except (ConfigError, ValueError, OSError, RuntimeError) as error:
         _fail(error)
-    with recorder:
-        stats = record_episodes(recorder, env, act, episodes, seed)
+    if recorder is None:
+        stats = record_video(writer, env, act, episodes, seed)
+    else:
+        with recorder, writer or contextlib.nullcontext():
+            more = [VideoFrames(writer, env)] if writer is not None else []
+            stats = record_episodes(recorder, env, act, episodes, seed, subscribers=more)
     success = sum(s.get("success", 0.0) for s in stats)
-    console.print(
-        f"wrote {recorder.path} ({env.name}, {len(env.possible_agents)} robots, {policy} policy, {episodes} episodes, "
-        f"{recorder.step} env steps, {success:.0f} successful)"
-    )
-    console.print(f"open it with: iso-mj replay {recorder.path}   (or: rerun {recorder.path} on a machine with a display)")
+    what = f"{env.name}, {len(env.possible_agents)} robots, {policy} policy, {episodes} episodes, {success:.0f} successful"
+    if recorder is not None:
+        console.print(f"wrote {recorder.path} ({what}, {recorder.step} env steps{', camera images' if camera else ''})")
+        console.print(f"open it with: iso-mj replay {recorder.path}   (or: rerun {recorder.path} on a machine with a display)")
+    if writer is not None:
+        height, width = writer.size or (0, 0)
+        console.print(f"wrote {writer.path} ({what}; {writer.frames} frames of {width} x {height} at {writer.fps:g} fps)")
 
 
 @app.command("replay")

@@ -34,7 +34,8 @@ def test_record_video_writes_one_frame_per_reset_and_step(tmp_path):
         steps.append(e.step_count)
         return HEURISTIC(e)
 
-    stats, writer = record_video(path, env, counted, episodes=2, seed=0)
+    writer = VideoWriter(path, env.metadata["render_fps"])
+    stats = record_video(writer, env, counted, episodes=2, seed=0)
     assert len(stats) == 2
     meta, frames = read_video(path)
     assert len(frames) == writer.frames == len(steps) + 2  # each episode's first frame, then one per step
@@ -49,7 +50,7 @@ def test_a_bad_video_path_fails_before_anything_is_written(tmp_path):
     for bad, message in ((tmp_path / "x.avi", "must end in .mp4"), (tmp_path / "no" / "x.mp4", "does not exist"),
                          (tmp_path, "must end in .mp4")):
         with pytest.raises(ValueError, match=message):
-            record_video(bad, env, HEURISTIC, episodes=1, seed=0)
+            VideoWriter(bad, 10)
     (tmp_path / "dir.mp4").mkdir()
     with pytest.raises(ValueError, match="it is a folder"):
         VideoWriter(tmp_path / "dir.mp4", 10)
@@ -70,7 +71,7 @@ def test_a_recording_that_fails_keeps_the_old_video_and_leaves_no_partial_file(t
         return HEURISTIC(env)
 
     with pytest.raises(RuntimeError, match="policy broke"):
-        record_video(path, _env(), failing, episodes=1, seed=0)
+        record_video(VideoWriter(path, 10), _env(), failing, episodes=1, seed=0)
     assert path.read_bytes() == b"the old video"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["v.mp4"]
 
@@ -105,3 +106,43 @@ def test_a_replay_can_carry_the_camera_stream(tmp_path, monkeypatch):
     assert "/camera/overview" not in read_replay(plain)
     # JPEG keeps the stream small: well under the raw 480 x 480 x 3 bytes a frame.
     assert os.path.getsize(path) - os.path.getsize(plain) < 0.2 * rows * 480 * 480 * 3
+
+
+# --------------------------------------------------------------------------- iso-mj record --video
+
+def _record(*args):
+    from typer.testing import CliRunner
+
+    from iso_mj.cli import app
+
+    return CliRunner().invoke(app, ["record", "--agents", "2", "--episodes", "1", "--set", "max_steps=8", *args])
+
+
+def test_record_video_alone_writes_only_the_video(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    result = _record("--video", "v.mp4")
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["v.mp4"]  # no replay.rrd
+    assert "frames of 480 x 480" in result.output
+    assert len(read_video(tmp_path / "v.mp4")[1]) == 9  # the reset, then 8 steps
+
+
+def test_record_video_beside_a_replay_with_its_camera_stream(tmp_path, monkeypatch):
+    monkeypatch.setenv("RERUN", "on")
+    from iso_mj.viz.rerun import read_replay
+
+    result = _record("--out", str(tmp_path / "r.rrd"), "--video", str(tmp_path / "v.mp4"), "--camera")
+    assert result.exit_code == 0, result.output
+    assert sum(len(c) for c in read_replay(tmp_path / "r.rrd")["/camera/overview"]) == 9
+    assert len(read_video(tmp_path / "v.mp4")[1]) == 9
+
+
+def test_record_with_a_bad_video_path_writes_nothing(tmp_path, monkeypatch):
+    monkeypatch.setenv("RERUN", "on")
+    result = _record("--out", str(tmp_path / "r.rrd"), "--video", str(tmp_path / "missing" / "v.mp4"))
+    assert result.exit_code == 2 and "folder" in result.output and "does not exist" in result.output
+    result = _record("--out", str(tmp_path / "r.rrd"), "--video", str(tmp_path / "v.gif"))
+    assert result.exit_code == 2 and "must end in .mp4" in result.output
+    result = _record("--video", str(tmp_path / "v.mp4"), "--camera")
+    assert result.exit_code == 2 and "--camera puts camera images in the .rrd replay" in result.output
+    assert list(tmp_path.iterdir()) == []

@@ -706,7 +706,7 @@ def reward_terms(env: Any, infos: Mapping[str, Mapping[str, Any]] | None = None)
 
 def _event_robots(key: str, infos: Mapping[str, Mapping[str, Any]], prev: Mapping[str, Mapping[str, Any]]) -> list[str]:
     """The robots an event is about: info[key] > 0 for counts, a flag that turned on since the
-    previous step for booleans (a dotted key reads into nested dicts, as `WorldSpec.info_value`)."""
+    previous step for booleans (a dotted key reads into nested dicts: `iso_mj.worlds.spec.info_value`)."""
     robots = []
     for agent, info in infos.items():
         value = info_value(info, key)

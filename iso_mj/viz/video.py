@@ -2,7 +2,8 @@
 whose wheel ships the ffmpeg binary).
 
     env = make_env("navigation", render_mode="rgb_array")
-    stats = record_video("episode.mp4", env, policy, episodes=2, seed=0)
+    writer = VideoWriter("episodes.mp4", fps=env.metadata["render_fps"])
+    stats = record_video(writer, env, policy, episodes=2, seed=0)
 
 `VideoWriter` checks the path before anything is written (ValueError / PermissionError
 naming it), streams to `<name>.partial.mp4` beside it and moves that over the path only when
@@ -104,11 +105,12 @@ class VideoFrames(Subscriber):
         self.writer.append(self.env.render())
 
 
-def record_video(path: str | os.PathLike, env: Any, policy: Any, episodes: int, seed: int) -> tuple[list[dict], VideoWriter]:
+def record_video(writer: VideoWriter, env: Any, policy: Any, episodes: int, seed: int) -> list[dict]:
     """Run `episodes` episodes (seeds seed, seed + 1, ..., the rollout's seeding rule) of `policy`
-    into a video at `path`; each episode's `episode_stats`, and the (closed) writer."""
+    into `writer`, and close it (the video is complete only then); each episode's `episode_stats`.
+    Make the writer first, so that a bad path fails before anything runs."""
     from iso_mj.rollout import run_episodes
 
-    with VideoWriter(path, env.metadata["render_fps"]) as writer:
+    with writer:
         records, _ = run_episodes(env, policy, episodes, seed, subscribers=[VideoFrames(writer, env)])
-    return [dict(r["stats"]) for r in records], writer
+    return [dict(r["stats"]) for r in records]
