@@ -8,6 +8,7 @@ from typing import Any, Callable
 import numpy as np
 
 from iso_mj.envs.base import MujocoParallelEnv
+from iso_mj.worlds.rewards import RETURN_PREFIX
 from iso_mj.worlds.scripted import Policy
 from iso_mj.experiment.metrics import average_cumulative_reward, task_success_rate
 from iso_mj.rollout import BatchPolicy, Subscriber, seed_episode
@@ -21,7 +22,8 @@ class EpisodeSummary:
     returns: list[float] = field(default_factory=list)
     successes: list[float] = field(default_factory=list)
     lengths: list[int] = field(default_factory=list)
-    events: dict[str, list[float]] = field(default_factory=dict)
+    events: dict[str, list[float]] = field(default_factory=dict)  # the world's counters (collisions, ...)
+    return_terms: dict[str, list[float]] = field(default_factory=dict)  # each reward term's team return
     env_steps: int = 0
     seconds: float = 0.0
 
@@ -93,7 +95,10 @@ def run_episodes(
         stats.pop("failure", None)
         summary.lengths.append(rec["length"])
         for key, value in stats.items():
-            summary.events.setdefault(key, []).append(value)
+            if key.startswith(RETURN_PREFIX):  # reward by term (iso_mj.worlds.rewards), not an event
+                summary.return_terms.setdefault(key.removeprefix(RETURN_PREFIX), []).append(value)
+            else:
+                summary.events.setdefault(key, []).append(value)
     summary.env_steps = rollout.stats.steps
     summary.seconds = rollout.stats.env_seconds / rollout.T
     return summary
