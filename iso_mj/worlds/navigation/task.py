@@ -6,7 +6,7 @@
 | Agents | `robot_0` ... `robot_{n-1}`, n >= 1 (the paper uses 4, 6, 8, 10) |
 | Arena | `arena_size` square (20 m), four walls, `n_obstacles` cylinders placed at random each reset |
 | Robots | `agents/point_mass.xml`: sphere r = 0.25 m, 1 kg, two slide joints, velocity actuators |
-| Actions | `Discrete(5)`: 0 stay, 1 +x, 2 -x, 3 +y, 4 -y, a velocity command of `max_speed` (2 m/s) |
+| Actions | `Discrete(5)`: 0 stay, 1 +x, 2 -x, 3 +y, 4 -y, a velocity command of `max_speed` (2 m/s). `step()` takes one for each robot in `agents`; one for a robot that has left play is ignored, as in PettingZoo's own parallel envs (`iso_mj.envs.base`) |
 | Physics | timestep 0.01 s (contacts between 2 m/s bodies stay resolved), `frame_skip` 10, so one env step is 0.1 s |
 | Observation | `Box(-2, 2, (7 + 5K + 3M,))`, float32, clipped, in blocks: own position / (size/2) (2), own velocity / max_speed (2), (target - position) / size (2), distance to target / size (1); for the K = `n_neighbours` nearest robots, nearest first: relative positions / size (2K), relative velocities / (2 max_speed) (2K), present flags (K); for the M = `n_obstacles_observed` nearest obstacles (by gap): relative positions / size (2M), radii (M). Missing neighbours or obstacles are zeros. |
 | State | `Box(-2, 2, (7n + 3 n_obstacles,))`: positions / (size/2), velocities / max_speed, targets / (size/2), reached flags, obstacle positions / (size/2), obstacle radii |
@@ -32,7 +32,8 @@ from iso_mj.config import NavigationConfig
 from iso_mj.envs.base import MujocoParallelEnv, StepOutcome
 from iso_mj.intent.rules import NAVIGATION_INTENTS, NavigationLabeller
 from iso_mj.sim import PlacementError, World, sample_separated
-from iso_mj.worlds.layout import Block, ObservationLayout, pairwise_offsets, self_distances
+from iso_mj.worlds.layout import Block, ObservationLayout
+from iso_mj.worlds.navigation.kernels import navigation_observations
 from iso_mj.worlds.navigation.physics import ROBOT_RADIUS, NavigationPhysics
 from iso_mj.worlds.rewards import NamedRewards
 
@@ -75,9 +76,9 @@ class NavigationEnv(NamedRewards, MujocoParallelEnv[NavigationConfig]):
         n = cfg.n_agents
         self.physics = physics = NavigationPhysics(cfg)
         self.obstacle_radii = physics.obstacle_radii
-        self._self_distance = self_distances(n)
-        self._rows = np.arange(n)[:, None]
-        self._layout = observation_layout(cfg)  # a robot is never its own neighbour
+        self._layout = layout = observation_layout(cfg)  # a robot is never its own neighbour
+        self._obs_columns = np.array([layout[b].start for b in ("nb_pos", "nb_vel", "nb_present", "ob_pos", "ob_radius")])
+        self._nearest = np.full(n, np.inf)
         self._k = min(cfg.n_neighbours, n - 1)
         self._m = min(cfg.n_obstacles_observed, cfg.n_obstacles)
         self._labeller = NavigationLabeller(n)
@@ -200,41 +201,25 @@ class NavigationEnv(NamedRewards, MujocoParallelEnv[NavigationConfig]):
         return StepOutcome(rewards=rewards, terminated=arrived, success=bool(self.reached.all()), events=events)
 
     def _refresh(self) -> None:
-        """Read positions and velocities once per step; everything else uses these."""
+        """Read positions and velocities once per step and compute everything that depends
+        on them alone: goal distances, and, in one compiled call (kernels.py), the
+        observation rows and each robot's distance to its nearest neighbour."""
         self.positions = self.physics.positions()
         self.velocities = self.physics.velocities()
-        self._rel, self._dist = pairwise_offsets(self.positions, self._self_distance)  # [i, j] = p_j - p_i
         to_goal = self.goals - self.positions
         self._goal_distance = np.hypot(to_goal[:, 0], to_goal[:, 1])
+        L = self._layout
+        self._obs = np.empty((self._n, L.dim), dtype=np.float32)  # fresh: callers keep the rows
+        navigation_observations(
+            self.positions, self.velocities, self.goals, self._goal_distance, self.obstacle_positions,
+            self.obstacle_radii, self._k, self._m, self._obs_columns, L.scale, OBS_CLIP, self._obs, self._nearest,
+        )
 
     def _observations(self) -> np.ndarray:
-        # Few, whole-block numpy operations: at small n the cost is per call, not per element.
-        n, L, k, m = self._n, self._layout, self._k, self._m
-        obs = np.zeros((n, L.dim), dtype=np.float32)
-        obs[:, 0:2] = self.positions
-        obs[:, 2:4] = self.velocities
-        obs[:, 4:6] = self.goals - self.positions
-        obs[:, 6] = self._goal_distance
-        if k:
-            nearest = np.argsort(self._dist, axis=1)[:, :k]
-            rows = self._rows
-            obs[:, L["nb_pos"]] = self._rel[rows, nearest].reshape(n, -1)
-            obs[:, L["nb_vel"]] = (self.velocities[nearest] - self.velocities[:, None, :]).reshape(n, -1)
-            obs[:, L["nb_present"]] = 1.0
-        if m:
-            rel = self.obstacle_positions[None, :, :] - self.positions[:, None, :]
-            gap = np.hypot(rel[..., 0], rel[..., 1])
-            gap -= self.obstacle_radii
-            nearest = np.argsort(gap, axis=1)[:, :m]
-            obs[:, L["ob_pos"]] = rel[self._rows, nearest].reshape(n, -1)
-            obs[:, L["ob_radius"]] = self.obstacle_radii[nearest]
-        obs *= L.scale  # one multiply normalises every column (see the spec table)
-        np.minimum(obs, OBS_CLIP, out=obs)
-        np.maximum(obs, -OBS_CLIP, out=obs)
-        return obs
+        return self._obs
 
     def _infos(self) -> list[dict[str, Any]]:
-        nearest = (self._dist.min(axis=1) if self._n > 1 else np.full(1, np.inf)).tolist()
+        nearest = self._nearest.tolist()
         reached, collisions = self.reached.tolist(), self._new_contacts.tolist()
         positions, velocities, goals = self.positions, self.velocities, self.goals
         return [
