@@ -15,7 +15,7 @@ from iso_mj.cli_options import model_options  # options generated from the confi
 from iso_mj.config import WorldConfig
 from iso_mj.experiment.ablate import ABLATIONS  # one source for --ablate and `ablate`
 from iso_mj.experiment.run_config import RunConfig
-from iso_mj.models.gain_config import GAINConfig
+from iso_mj.models.gain_config import GAINConfig, GAINTrainingConfig
 
 
 def _user_error(error: BaseException) -> str | None:
@@ -276,16 +276,13 @@ def _print_intent_metrics(title: str, metrics: dict) -> None:
 @gain_app.command("train")
 @model_options(GAINConfig, param="gain", exclude=("obs_dim", "n_intents"),  # those two come from the data set
                names={"sparse_radius": ("--sparse-radius", "--radius"), "n_groups": ("--n-groups", "--groups")})
+@model_options(GAINTrainingConfig, param="training")
 def gain_train(
     data: str = typer.Option(..., "--data", help="Labelled data set (.npz from `iso-mj labels collect`)."),
     out: str = typer.Option(..., "--out", "-o", help="Output folder: gain.pt, metrics.json, confusion.png."),
     val: str = typer.Option(None, "--val", help="Validation data set; default: a share of the episodes."),
-    epochs: int = typer.Option(50, "--epochs", min=1),
-    batch: int = typer.Option(32, "--batch", min=1),
-    lr: float = typer.Option(5e-4, "--lr", min=0.0),
-    patience: int = typer.Option(5, "--patience", min=1, help="Epochs without a better validation loss before stopping."),
-    seed: int = typer.Option(0, "--seed"),
     gain: dict[str, Any] | None = None,  # the GAINConfig options given (filled by model_options)
+    training: dict[str, Any] | None = None,  # the GAINTrainingConfig options given
 ) -> None:
     """Train GAIN on a labelled data set with early stopping; print held-out metrics."""
     from iso_mj.config import ConfigError, validate
@@ -293,7 +290,7 @@ def gain_train(
 
     try:
         config = validate(GAINConfig, gain, "gain")
-        metrics = train_gain(data, out, config, val, epochs=epochs, batch=batch, lr=lr, patience=patience, seed=seed)
+        metrics = train_gain(data, out, config, val, **(training or {}))
     except (ConfigError, ValueError, OSError) as error:
         _fail(error)
     held_out = val if val else f"a held-out share of the episodes of {data}"

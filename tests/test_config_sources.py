@@ -23,7 +23,7 @@ from iso_mj.cli_options import default_text, model_options
 from iso_mj.experiment.run_config import RunConfig
 from iso_mj.learners.base import learner_config
 from iso_mj.learners.gain_settings import GAIN_SETTINGS
-from iso_mj.models.gain_config import GAINConfig
+from iso_mj.models.gain_config import GAINConfig, GAINTrainingConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 cli = CliRunner()
@@ -57,6 +57,18 @@ def test_saved_run_configs_still_load():
         assert {k: dump[k] for k in stored["learner_config"]} == stored["learner_config"], path  # later fields aside
 
 
+def test_train_gain_defaults_are_the_training_configs():
+    import inspect
+
+    from iso_mj.models.gain_training import train_gain
+
+    params = inspect.signature(train_gain).parameters
+    for name, info in GAINTrainingConfig.model_fields.items():
+        assert params[name].default == info.default, name
+    with pytest.raises(ValueError, match="dropout"):
+        train_gain("unused.npz", "unused", dropout=1.0)  # checked by the model before anything is read
+
+
 def _help(args: list[str]) -> str:
     result = cli.invoke(app, [*args, "--help"], env={"COLUMNS": "400"})
     assert result.exit_code == 0, result.output
@@ -71,6 +83,7 @@ def _shown_default(text: str, flag: str) -> str:
 @pytest.mark.parametrize("args, model, skip, renamed", [
     (["train"], RunConfig, (), {}),
     (["gain", "train"], GAINConfig, ("obs_dim", "n_intents"), {}),
+    (["gain", "train"], GAINTrainingConfig, (), {}),
 ])
 def test_every_field_has_its_option_with_the_models_default(args, model, skip, renamed):
     text = _help(args)

@@ -13,7 +13,7 @@ from pydantic import Field, model_validator
 
 from iso_mj.config import _Strict
 
-__all__ = ["AttentionKind", "GAINConfig"]
+__all__ = ["AttentionKind", "GAINConfig", "GAINTrainingConfig"]
 
 AttentionKind = Literal["dense", "sparse", "hierarchical", "mlp"]
 
@@ -60,3 +60,27 @@ class GAINConfig(_Strict):
     def replace(self, **changes: object) -> "GAINConfig":
         """A copy with `changes`, validated again (pydantic's model_copy would not check them)."""
         return type(self)(**{**self.model_dump(), **changes})
+
+
+class GAINTrainingConfig(_Strict):
+    """How ``iso_mj.models.gain_training.train_gain`` trains GAIN on a labelled data set; that
+    function's defaults are these (its module docstring says what each does)."""
+
+    epochs: int = Field(50, ge=1, description="Most epochs to train.")
+    batch: int = Field(32, ge=1, description="Windows per batch.")
+    lr: float = Field(5e-4, ge=0, description="Adam learning rate (Table 5's intent learning rate 5e-4).")
+    patience: int = Field(5, ge=1, description="Epochs without a better validation figure before stopping.")
+    seed: int = Field(0, description="Seed of the initialisation, the validation split and the batches.")
+    window: int = Field(32, ge=1, description="Steps per training window (truncated BPTT).")
+    burn_in: int = Field(8, ge=0, description="Earlier steps before a window that warm the GRU up and carry no loss.")
+    val_fraction: float = Field(0.2, ge=0, le=1, description="Share of the episodes held out for validation when no validation set is given.")
+    grad_clip: float = Field(1.0, ge=0, description="Max gradient norm (0: no clipping).")
+    weight_decay: float = Field(0.0, ge=0, description="Decoupled weight decay (AdamW) on the weights; 0 = plain Adam.")
+    dropout: float = Field(0.0, ge=0, lt=1, description="Dropout on the node features entering every graph layer after the first and the intention head.")
+    label_smoothing: float = Field(0.0, ge=0, lt=1, description="eps of (1 - eps) CE + eps mean_c(-log p_c).")
+    obs_noise: float = Field(0.0, ge=0, description="Gaussian noise (in training standard deviations) on every observation feature of a training batch.")
+    select: Literal["loss", "accuracy", "macro_f1"] = Field("loss", description="Validation figure that picks the best epoch.")
+    min_delta: float = Field(1e-6, description="Smallest improvement of the validation figure that counts.")
+    max_seconds: float | None = Field(None, description="Stop after this much training time (the best epoch so far is kept); none = no limit.")
+    lr_decay: float = Field(1.0, gt=0, le=1, description="Factor on the learning rate after lr_patience epochs without improvement (1 = off).")
+    lr_patience: int = Field(2, ge=0, description="Epochs without improvement before lr_decay applies.")

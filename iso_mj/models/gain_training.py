@@ -64,8 +64,10 @@ import numpy as np
 import torch
 
 from iso_mj.atomic import atomic_write
+from iso_mj.config import validate
 from iso_mj.intent.dataset import LabelledDataset, load_dataset
 from iso_mj.models.gain import GAIN, GAINConfig
+from iso_mj.models.gain_config import GAINTrainingConfig
 from iso_mj.provenance import provenance
 
 __all__ = [
@@ -352,7 +354,7 @@ def _param_groups(model: GAIN, weight_decay: float) -> list[dict]:
     return [{"params": decay, "weight_decay": weight_decay}, {"params": plain, "weight_decay": 0.0}]
 
 
-SELECT = ("loss", "accuracy", "macro_f1")
+_TRAINING = GAINTrainingConfig()  # train_gain's defaults
 
 
 def _resolve_device(device: str | torch.device | None) -> torch.device:
@@ -379,24 +381,25 @@ def train_gain(
     val_path: str | os.PathLike | None = None,
     *,
     test_path: str | os.PathLike | None = None,
-    epochs: int = 50,
-    batch: int = 32,
-    lr: float = 5e-4,
-    patience: int = 5,
-    seed: int = 0,
-    window: int = 32,
-    burn_in: int = 8,
-    val_fraction: float = 0.2,
-    grad_clip: float = 1.0,
-    weight_decay: float = 0.0,
-    dropout: float = 0.0,
-    label_smoothing: float = 0.0,
-    obs_noise: float = 0.0,
-    select: str = "loss",
-    min_delta: float = 1e-6,
-    max_seconds: float | None = None,
-    lr_decay: float = 1.0,
-    lr_patience: int = 2,
+    # the training settings: defaults, bounds and descriptions in GAINTrainingConfig
+    epochs: int = _TRAINING.epochs,
+    batch: int = _TRAINING.batch,
+    lr: float = _TRAINING.lr,
+    patience: int = _TRAINING.patience,
+    seed: int = _TRAINING.seed,
+    window: int = _TRAINING.window,
+    burn_in: int = _TRAINING.burn_in,
+    val_fraction: float = _TRAINING.val_fraction,
+    grad_clip: float = _TRAINING.grad_clip,
+    weight_decay: float = _TRAINING.weight_decay,
+    dropout: float = _TRAINING.dropout,
+    label_smoothing: float = _TRAINING.label_smoothing,
+    obs_noise: float = _TRAINING.obs_noise,
+    select: str = _TRAINING.select,
+    min_delta: float = _TRAINING.min_delta,
+    max_seconds: float | None = _TRAINING.max_seconds,
+    lr_decay: float = _TRAINING.lr_decay,
+    lr_patience: int = _TRAINING.lr_patience,
     device: str | torch.device | None = None,
     progress: bool = True,
     on_epoch: Callable[[dict], None] | None = None,
@@ -423,15 +426,8 @@ def train_gain(
     """
     import time
 
-    if select not in SELECT:
-        raise ValueError(f"select must be one of {SELECT}, got {select!r}")
-    for name, value in (("dropout", dropout), ("label_smoothing", label_smoothing)):
-        if not 0.0 <= value < 1.0:
-            raise ValueError(f"{name} must be in [0, 1), got {value}")
-    if weight_decay < 0 or obs_noise < 0:
-        raise ValueError("weight_decay and obs_noise must be >= 0")
-    if not 0.0 < lr_decay <= 1.0:
-        raise ValueError(f"lr_decay must be in (0, 1], got {lr_decay}")
+    given = {k: v for k, v in locals().items() if k in GAINTrainingConfig.model_fields}
+    settings = validate(GAINTrainingConfig, given, "GAIN training")  # ConfigError (a ValueError) naming the field
     _seed_everything(seed)
     dev = _resolve_device(device)
     out = Path(out_dir)
@@ -585,11 +581,7 @@ def train_gain(
         "stopped": stopped,
         "train_seconds": round(train_seconds, 1),
         "epoch_seconds": epoch_seconds,
-        "training": {"epochs": epochs, "batch": batch, "lr": lr, "patience": patience, "window": window,
-                     "burn_in": burn_in, "val_fraction": val_fraction, "grad_clip": grad_clip,
-                     "weight_decay": weight_decay, "dropout": dropout, "label_smoothing": label_smoothing,
-                     "obs_noise": obs_noise, "select": select, "min_delta": min_delta, "max_seconds": max_seconds,
-                     "lr_decay": lr_decay, "lr_patience": lr_patience},
+        "training": settings.model_dump(exclude={"seed"}),
         "config": config.to_dict(),
         "checkpoint": str(ckpt),
         "data": {"train": str(data_path), "val": None if val_path is None else str(val_path),
