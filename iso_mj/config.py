@@ -156,8 +156,8 @@ class CollectionConfig(WorldConfig):
     reward_delivery: float = Field(5.0, description="Reward to each robot gripping a resource when it is delivered.")
     reward_coop: float = Field(1.0, description="Per metre of new progress (closer to the depot than the resource has ever been) of a heavy resource that two robots carry together, to each of them; holding still or going back and forth pays nothing.")
     reward_step: float = Field(-0.01, description="Reward per step per robot (efficiency: finish sooner).")
-    reward_approach: float = Field(0.0, description="Optional potential-based shaping (per metre): a robot that holds nothing gets closer to the reach of the nearest undelivered resource; 0 = off. See the spec table in iso_mj/envs/collection.py.")
-    reward_carry: float = Field(0.0, description="Optional potential-based shaping (per metre): the resource a robot holds gets closer to the depot's edge; 0 = off. See the spec table in iso_mj/envs/collection.py.")
+    reward_approach: float = Field(0.0, description="Optional potential-based shaping (per metre): a robot that holds nothing gets closer to the reach of the nearest undelivered resource; 0 = off. See the spec table in iso_mj/worlds/collection/task.py.")
+    reward_carry: float = Field(0.0, description="Optional potential-based shaping (per metre): the resource a robot holds gets closer to the depot's edge; 0 = off. See the spec table in iso_mj/worlds/collection/task.py.")
 
     @model_validator(mode="after")
     def _heavy_count(self) -> "CollectionConfig":
