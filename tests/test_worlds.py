@@ -10,10 +10,9 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 from iso_mj import make_env
 from iso_mj.worlds import WORLDS
 
-# (world, n): n = 1 and the paper's smallest team, plus navigation's n = 10 of issue 2.
-CASES = [("navigation", 1), ("navigation", 4), ("navigation", 10), ("collection", 1), ("collection", 6),
-         ("defense", 1), ("defense", 8)]
-assert {w for w, _ in CASES} == set(WORLDS), "a registered world is missing from the shared suite"
+# (world, n): n = 1 and the paper's smallest team of every registered world, plus
+# navigation's n = 10 of issue 2.
+CASES = sorted({(w, n) for w, spec in WORLDS.items() for n in (1, *spec.team_sizes[:1])} | {("navigation", 10)})
 
 
 @pytest.mark.parametrize("world, n", CASES)

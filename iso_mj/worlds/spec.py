@@ -33,6 +33,7 @@ class WorldSpec:
         an event concerns (a count > 0, or a flag that turned on); viz marks them.
     viz_points: Rerun entity name -> env attribute holding positions ((2,), (k, 2) or
         (k, 3)) drawn as points when they change (targets, resources, ...).
+    team_sizes: the paper's team sizes n (Table 4), smallest first; any n >= 1 works.
     The version and the reward term names are the env class's own (`version`,
     `reward_term_names`): read through the spec, written once.
     """
@@ -45,6 +46,7 @@ class WorldSpec:
     mix: Callable[..., object] | None = None
     event_info_keys: Mapping[str, str] = field(default_factory=dict)
     viz_points: Mapping[str, str] = field(default_factory=dict)
+    team_sizes: tuple[int, ...] = ()
 
     @property
     def version(self) -> int:

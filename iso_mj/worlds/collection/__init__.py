@@ -14,5 +14,6 @@ SPEC = WorldSpec(
     labels=LABELS,
     # A delivery pays its holders (or, pushed in, everyone), coop the robots of a pair.
     event_info_keys={"delivered": "reward/delivery", "coop_steps": "reward/coop"},
+    team_sizes=(6, 8, 10, 12),
     viz_points={"resources": "resource_positions", "depot": "depot"},
 )

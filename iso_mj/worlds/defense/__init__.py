@@ -15,5 +15,6 @@ SPEC = WorldSpec(
     labels=LABELS,
     mix=defense_mix,
     event_info_keys={"interceptions": "interceptions"},
+    team_sizes=(8, 10, 12, 15),
     viz_points={"intruders": "intruder_positions"},
 )

@@ -15,5 +15,6 @@ SPEC = WorldSpec(
     labels=LABELS,
     mix=navigation_mix,
     event_info_keys={"collisions": "collisions", "targets_reached": "reached"},
+    team_sizes=(4, 6, 8, 10),
     viz_points={"targets": "goals"},
 )
