@@ -113,3 +113,20 @@ def test_unknown_names_missing_robots_and_bad_values_are_still_errors():
     with pytest.raises(ValueError, match=rf"action for agent '{env.agents[0]}' is 7"):
         env.step(live | {env.agents[0]: 7, gone[0]: 0})
     np.testing.assert_array_equal(env.data.qpos, qpos)  # nothing moved
+
+
+@pytest.mark.parametrize("world", WORLD_NAMES)
+def test_pettingzoos_own_checks_pass(world):
+    """PettingZoo's parallel API test, and its render loop (through the AEC conversion) in
+    rgb_array mode. (Its `render_test` itself first makes the env with render_mode="human",
+    which needs a display; these worlds render off-screen only, so "human" is refused.)"""
+    from pettingzoo.test import parallel_api_test
+    from pettingzoo.test.render_test import collect_render_results
+    from pettingzoo.utils import parallel_to_aec
+
+    parallel_api_test(make_env(world, n_agents=3, max_steps=30), num_cycles=40)
+    env = make_env(world, n_agents=3, max_steps=30, render_mode="rgb_array")
+    frames = collect_render_results(parallel_to_aec(env))
+    assert all(f.shape == (480, 480, 3) and f.dtype == np.uint8 for f in frames)
+    assert any((f != frames[0]).any() for f in frames[1:])
+    env.close()
