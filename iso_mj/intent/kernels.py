@@ -291,3 +291,88 @@ def nearest_from_costs(costs: np.ndarray, oldest: int, out: np.ndarray) -> None:
             if d < best:
                 best, chosen = d, c
         out[i] = chosen
+
+
+@numba.njit(cache=True, nogil=True)
+def collection_labels_kernel(
+    pos: np.ndarray,
+    vel: np.ndarray,
+    heading: np.ndarray,
+    has_heading: bool,
+    grip: np.ndarray,
+    res_pos: np.ndarray,
+    delivered: np.ndarray,
+    alive: np.ndarray,
+    move_speed: float,
+    cos_target: float,
+    reach: float,
+    d_coop: float,
+    tiny: float,
+    label: np.ndarray,
+    target: np.ndarray,
+) -> None:
+    """`rules._collection_core` for L instants at once: pos, vel (L, n, 2); heading (L, n)
+    (read only with `has_heading`); grip (L, n) int; res_pos (L, R, 2); delivered (L, R);
+    alive (L, n); writes label and target (L, n) int64.
+
+    The numpy version's complex operations written out: |v| is `hypot`, v / |v| is
+    v * (1 / |v|), exp(i h) is (cos h, sin h), Re(a conj(b)) is a.x b.x + a.y b.y.
+    Labels are Collect 0, Transport 1, Cooperate 2, Explore 3 (rules' numbering), -1 dead.
+    """
+    L, n = pos.shape[0], pos.shape[1]
+    R = res_pos.shape[1]
+    carrying = np.empty(n, dtype=np.bool_)
+    for t in range(L):
+        for i in range(n):
+            vx, vy = vel[t, i, 0], vel[t, i, 1]
+            speed = np.hypot(vx, vy)
+            if speed >= move_speed:
+                scale = 1.0 / max(speed, tiny)
+                dx, dy = vx * scale, vy * scale
+            elif has_heading:
+                dx, dy = np.cos(heading[t, i]), np.sin(heading[t, i])
+            else:
+                dx, dy = 0.0, 0.0
+            g = grip[t, i]
+            carry = g >= 0 and alive[t, i]
+            if carry and R:
+                carry = not delivered[t, min(max(g, 0), R - 1)]
+            carrying[i] = carry
+            # The target of a robot that does not carry: the nearest undelivered resource it
+            # heads to (cos > cos_target) or is at (within reach).
+            best, nearest = np.inf, -1
+            px, py = pos[t, i, 0], pos[t, i, 1]
+            for r in range(R):
+                if delivered[t, r]:
+                    continue
+                tx, ty = res_pos[t, r, 0] - px, res_pos[t, r, 1] - py
+                d = np.hypot(tx, ty)
+                if (tx * dx + ty * dy > cos_target * d or d < reach) and d < best:
+                    best, nearest = d, r
+            if carry:
+                target[t, i] = g
+            elif nearest >= 0 and alive[t, i]:
+                target[t, i] = nearest
+            else:
+                target[t, i] = -1
+        for i in range(n):
+            if not alive[t, i]:
+                label[t, i] = -1
+                continue
+            mine = target[t, i]
+            coop = False
+            if mine >= 0:
+                for j in range(n):
+                    if j != i and alive[t, j] and target[t, j] == mine and np.hypot(
+                        pos[t, i, 0] - pos[t, j, 0], pos[t, i, 1] - pos[t, j, 1]
+                    ) < d_coop:
+                        coop = True
+                        break
+            if coop:
+                label[t, i] = 2
+            elif carrying[i]:
+                label[t, i] = 1
+            elif mine >= 0:
+                label[t, i] = 0
+            else:
+                label[t, i] = 3

@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from iso_mj.intent.kernels import navigation_labels_kernel
+from iso_mj.intent.kernels import collection_labels_kernel, navigation_labels_kernel
 
 NO_LABEL = -1
 """Label of a robot that is not alive at that step."""
@@ -51,7 +51,7 @@ NAVIGATION_INTENTS: tuple[str, ...] = ("Navigate", "Avoid", "Wait", "Replan")
 NAVIGATE, AVOID, WAIT, REPLAN = range(4)  # kernels.navigation_labels_kernel writes these numbers
 
 COLLECTION_INTENTS: tuple[str, ...] = ("Collect", "Transport", "Cooperate", "Explore")
-COLLECT, TRANSPORT, COOPERATE, EXPLORE = range(4)
+COLLECT, TRANSPORT, COOPERATE, EXPLORE = range(4)  # kernels.collection_labels_kernel writes these numbers
 
 # Below this a norm is treated as zero (direction undefined).
 _TINY = 1e-9
@@ -308,12 +308,6 @@ def label_navigation(
 # ---------------------------------------------------------------------------
 
 
-def _complex(xy: np.ndarray) -> np.ndarray:
-    """(..., 2) float array -> (...) complex x + iy."""
-    xy = np.ascontiguousarray(xy, dtype=np.float64)
-    return xy.view(np.complex128)[..., 0]
-
-
 class NavigationLabeller:
     """Online navigation labeller: one ``step`` per env step, all agents at once.
 
@@ -384,56 +378,29 @@ def _collection_core(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Labels and targets for any leading shape L: pos (*L, n, 2) ... -> (*L, n).
 
-    Stateless, so one vectorised body serves both the batch and online APIs.
+    Stateless, so one compiled loop (``kernels.collection_labels_kernel``, over the L
+    instants flattened) serves both the batch and online APIs. A robot's direction is its
+    unit velocity when faster than move_speed, else its body heading (none without one);
+    its target is the resource it carries, else the nearest undelivered one it heads to or
+    is within reach of.
     """
-    # Planar vectors as complex numbers x + iy (see NavigationLabeller).
-    z = _complex(pos)  # (*L, n)
-    v = _complex(vel)
-    speed = np.abs(v)
-    fast = speed >= p.move_speed
-    direction = v / np.maximum(speed, _TINY)
-    if heading is None:
-        direction = np.where(fast, direction, 0.0)
-    else:
-        direction = np.where(fast, direction, np.exp(1j * heading))
-
+    lead, n = grip.shape[:-1], grip.shape[-1]
     R = delivered.shape[-1]
-    carrying = grip >= 0
-    if R:
-        carried_delivered = np.take_along_axis(delivered, np.clip(grip, 0, R - 1), axis=-1)
-        carrying &= ~carried_delivered
-    carrying &= alive
+    flat = int(np.prod(lead, dtype=np.int64))
 
-    # Target of a robot that does not carry: the nearest undelivered resource
-    # it heads to, or the one it is at.
-    to_res = _complex(res_pos)[..., None, :] - z[..., :, None]  # (*L, n, R)
-    dist = np.abs(to_res)
-    # cos > c  <=>  Re(d conj(u)) > c |d| for a unit u (and never for u = 0).
-    heads_to = (to_res * direction.conj()[..., None]).real > p.cos_target * dist
-    cand = ~delivered[..., None, :] & (heads_to | (dist < p.reach))
-    masked = np.where(cand, dist, np.inf)
-    if R:
-        nearest = np.argmin(masked, axis=-1)
-        has_target = cand.any(axis=-1)
-    else:
-        nearest = np.zeros(grip.shape, dtype=np.int64)
-        has_target = np.zeros(grip.shape, dtype=bool)
-    target = np.where(carrying, grip, np.where(has_target & alive, nearest, -1))
+    def rows(a: np.ndarray, tail: tuple[int, ...], dtype) -> np.ndarray:
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=dtype), (*lead, *tail))).reshape(flat, *tail)
 
-    # Cooperate: another alive robot within d_coop with the same target.
-    n = z.shape[-1]
-    close = np.abs(z[..., :, None] - z[..., None, :]) < p.d_coop
-    close &= ~np.eye(n, dtype=bool)
-    close &= alive[..., None, :]
-    close &= target[..., :, None] == target[..., None, :]
-    coop = close.any(axis=-1) & (target >= 0)
-
-    label = np.full(grip.shape, EXPLORE, dtype=np.int64)
-    label[target >= 0] = COLLECT
-    label[carrying] = TRANSPORT
-    label[coop] = COOPERATE
-    label[~alive] = NO_LABEL
-    return label, target
+    has_heading = heading is not None
+    label = np.empty((flat, n), dtype=np.int64)
+    target = np.empty((flat, n), dtype=np.int64)
+    collection_labels_kernel(
+        rows(pos, (n, 2), np.float64), rows(vel, (n, 2), np.float64),
+        rows(heading, (n,), np.float64) if has_heading else np.zeros((flat, n)), has_heading,
+        rows(grip, (n,), np.int64), rows(res_pos, (R, 2), np.float64), rows(delivered, (R,), bool),
+        rows(alive, (n,), bool), p.move_speed, p.cos_target, p.reach, p.d_coop, _TINY, label, target,
+    )
+    return label.reshape(*lead, n), target.reshape(*lead, n)
 
 
 def label_collection(
@@ -481,6 +448,9 @@ class CollectionLabeller:
         self.n_agents = n_agents
         self.params = params
         self._all_alive = np.ones(n_agents, dtype=bool)
+        self._no_heading = np.zeros((1, n_agents))
+        self._label = np.empty((1, n_agents), dtype=np.int64)
+        self._target = np.empty((1, n_agents), dtype=np.int64)
 
     def reset(self) -> None:
         """Nothing to forget; kept for a uniform labeller interface."""
@@ -501,14 +471,16 @@ class CollectionLabeller:
         res_pos: (R, 2); delivered: (R,) bool; alive: (n,) bool or None.
         Returns (n,) int64 indices into COLLECTION_INTENTS, NO_LABEL if dead.
         """
-        label, _ = _collection_core(
-            np.asarray(pos, dtype=float),
-            np.asarray(vel, dtype=float),
-            None if heading is None else np.asarray(heading, dtype=float),
-            np.asarray(grip, dtype=np.int64),
-            np.asarray(res_pos, dtype=float),
-            np.asarray(delivered, dtype=bool),
-            self._all_alive if alive is None else np.asarray(alive, dtype=bool),
-            self.params,
+        n, p = self.n_agents, self.params
+        # The kernel straight on (1, ...) views: the generic reshaping of _collection_core
+        # costs more than the rules themselves at one instant.
+        res = np.asarray(res_pos, dtype=np.float64)
+        collection_labels_kernel(
+            np.asarray(pos, dtype=np.float64).reshape(1, n, 2), np.asarray(vel, dtype=np.float64).reshape(1, n, 2),
+            self._no_heading if heading is None else np.asarray(heading, dtype=np.float64).reshape(1, n),
+            heading is not None, np.asarray(grip, dtype=np.int64).reshape(1, n), res.reshape(1, -1, 2),
+            np.asarray(delivered, dtype=bool).reshape(1, -1),
+            (self._all_alive if alive is None else np.asarray(alive, dtype=bool)).reshape(1, n),
+            p.move_speed, p.cos_target, p.reach, p.d_coop, _TINY, self._label, self._target,
         )
-        return label
+        return self._label[0].copy()
