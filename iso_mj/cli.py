@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
 import typer
@@ -51,6 +52,29 @@ class _Commands(TyperGroup):
             if message is None:
                 raise
             _fail(ValueError(message))
+
+    def main(self, *args: Any, **kwargs: Any) -> Any:
+        """As typer's, but an error in the command line itself (an unknown, missing or badly
+        typed option) is also one line on stderr, naming the command: typer's own report is a
+        box of several lines that reads differently at every terminal width."""
+        from typer._click.exceptions import ClickException  # typer vendors click; not re-exported
+
+        if not kwargs.get("standalone_mode", True):
+            return super().main(*args, **kwargs)
+        kwargs["standalone_mode"] = False  # errors come back here instead of being printed
+        try:
+            code = super().main(*args, **kwargs)  # the exit code of a typer.Exit, else the command's value
+        except ClickException as error:
+            if type(error).__name__ != "NoArgsIsHelpError":  # that one has printed the help already
+                ctx = getattr(error, "ctx", None)
+                where = f"{ctx.command_path}: " if ctx is not None else ""
+                hint = f" (see {ctx.command_path} --help)" if ctx is not None else ""
+                typer.echo(f"error: {where}{' '.join(error.format_message().split())}{hint}", err=True)
+            sys.exit(error.exit_code)
+        except typer.Abort:
+            typer.echo("aborted", err=True)
+            sys.exit(1)
+        sys.exit(code if isinstance(code, int) else 0)
 
 
 app = typer.Typer(cls=_Commands, add_completion=False, no_args_is_help=True, help="iso-mj: MuJoCo multi-robot benchmark.")
@@ -493,9 +517,14 @@ def ablate_command(
             bar.set_postfix_str(f"{variant} seed {seed}: TSR {summary.get('tsr')}")
             bar.update()
 
-        report = run_ablation(scenario, agents, seeds, steps, out, env_overrides=env_over, run_overrides=run_over,
-                              learner_overrides=learner_over, jobs=jobs, on_run=on_run)
-        bar.close()
+        try:
+            report = run_ablation(scenario, agents, seeds, steps, out, env_overrides=env_over, run_overrides=run_over,
+                                  learner_overrides=learner_over, jobs=jobs, on_run=on_run)
+        except BaseException:
+            bar.leave = False  # wipe the bar before the error line (closed later, it would print below it)
+            raise
+        finally:
+            bar.close()
     except (ConfigError, ValueError, OSError) as error:
         _fail(error)
     except RunError as error:

@@ -129,3 +129,22 @@ def test_model_options_pass_only_what_was_given():
     assert "--pair" not in cli.invoke(toy, ["--help"]).output
     with pytest.raises(ValueError, match="no fields"):
         model_options(_Toy, param="values", only=("sise",))
+
+
+@pytest.mark.parametrize("args, names", [
+    (["train", "--steps", "abc", "--out", "x"], "--steps"),
+    (["train"], "--out"),
+    (["env", "navigation", "--bogus", "1"], "--bogus"),
+    (["trian"], "train"),
+])
+def test_command_line_errors_are_one_line_too(args, names):
+    """typer's own parse errors (not only the commands' ConfigErrors) come out as one line."""
+    for columns in ("30", "300"):
+        bad = cli.invoke(app, args, env={"COLUMNS": columns})
+        assert bad.exit_code == 2, bad.output
+        assert bad.stderr.count("\n") == 1 and bad.stderr.startswith("error: ") and names in bad.stderr, bad.stderr
+
+
+def test_no_arguments_still_print_the_help():
+    result = cli.invoke(app, [])
+    assert result.exit_code == 2 and "train" in result.output and "error:" not in result.output
