@@ -119,7 +119,7 @@ def _fail(error: Exception, code: int = 2) -> None:
 
 
 # The world's own defaults (its config, then its scenario YAML) decide what an option left out is.
-_WORLD_DEFAULT = "the world's own (its config and scenarios/<world>.yaml)"
+_WORLD_DEFAULT = "the world's own: its config, then scenarios/<world>.yaml"
 _AGENTS = dict(only=("n_agents",), names={"n_agents": ("--agents", "-n")}, defaults={"n_agents": _WORLD_DEFAULT})
 
 
