@@ -27,8 +27,9 @@ Inside, planar positions and velocities are complex numbers x + iy read as views
 qpos and qvel: a 2-D vector operation is one numpy call and a norm is `abs`. Every step
 reads one (N, 2) array of (position, velocity) for the N = n + m + 1 bodies (defenders,
 intruders, and the base as a body at rest at the origin), one (n, N) matrix of relative
-positions and distances from each defender, and one argsort of it that serves the
-observations, the infos and the state.
+positions and distances from each defender, and one compiled pick of the bodies each
+defender observes (kernels.py: itself, the base, its nearest intruders in play and other
+defenders; ties to the lower index) that serves the observations, the infos and the state.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ from iso_mj.envs.base import MujocoParallelEnv, StepOutcome
 from iso_mj.intent.dtw import DEFENSE_INTENTS, DefenseClusterLabeller, DefenseOnlineLabeller
 from iso_mj.resources import asset_path
 from iso_mj.sim import PlacementError, World, sample_separated
+from iso_mj.worlds.defense.kernels import observed_bodies
 from iso_mj.worlds.defense.physics import BODY_RADIUS, DefensePhysics
 from iso_mj.worlds.layout import Block
 from iso_mj.worlds.layout import ObservationLayout as Columns
@@ -52,15 +54,10 @@ from iso_mj.worlds.rewards import NamedRewards
 OBS_CLIP = 2.0
 LABELLER_FILE = "labellers/defense_v0.npz"
 
-# Positions in a row of the per-step distance order (see DefenseEnv._refresh): the base
-# sorts first, then the defender itself (distance 0), then the other defenders nearest
-# first, then the intruders in play nearest first, then those out of play.
-BASE, SELF, FIRST_DEFENDER = 0, 1, 2
-
 
 class ObservationLayout:
     """The defense observation's column blocks (the spec table's order) and their scales,
-    plus the bodies that fill its slots (as positions in the distance order)."""
+    and which of its slots can be filled (the bodies in them: kernels.observed_bodies)."""
 
     def __init__(self, cfg: DefenseConfig):
         K, M = cfg.n_intruders_observed, cfg.n_neighbours
@@ -83,10 +80,6 @@ class ObservationLayout:
         )
         self.dim, self.scale = columns.dim, columns.scale
         self.slot_block, self.flag_block = columns["slots"], columns["flags"]
-        first_intruder = n + 1
-        self.order_columns = np.concatenate(
-            [[SELF, BASE], first_intruder + np.arange(k_i), FIRST_DEFENDER + np.arange(k_d)]
-        ).astype(np.int64)
         self.filled = np.concatenate([np.arange(k_i), K + np.arange(k_d)]).astype(np.int64)
         self.all_filled = len(self.filled) == S
         self.flag_columns = self.flag_block if self.all_filled else self.flag_block.start + self.filled
@@ -125,10 +118,13 @@ class DefenseEnv(NamedRewards, MujocoParallelEnv[DefenseConfig]):
         self._bodies = n + m + 1  # the base is the last body
         self._arange_n = np.arange(n)
         self._intruders = slice(n, n + m)  # their columns among the bodies
-        # The sort key offsets: the base before everything, intruders after every defender.
-        self._sort_offset = np.concatenate([np.zeros(n), np.full(m, 1e6), [-1e9]])
-        # distance order positions read by infos and state: base, nearest intruder, nearest defender
-        self._info_columns = np.array([BASE, n + 1, FIRST_DEFENDER if n > 1 else SELF], dtype=np.int64)
+        # The bodies each defender observes, picked at every refresh (kernels.observed_bodies):
+        # itself, the base, its nearest intruders and other defenders (the observation slots),
+        # and the base, nearest intruder and nearest defender that infos and state read.
+        self._k_intruders = min(cfg.n_intruders_observed, m)
+        self._k_defenders = min(cfg.n_neighbours, n - 1)
+        self._order_columns = np.zeros((n, 2 + self._k_intruders + self._k_defenders), dtype=np.int64)
+        self._info_order = np.zeros((n, 3), dtype=np.int64)
         self._state_scale = np.concatenate([
             np.tile(np.array([1 / (size / 2)] * 2 + [1 / cfg.max_speed] * 2 + [1.0] * 2 + [1 / (size / 2), 1 / size]), n),
             np.tile(np.array([1 / (size / 2)] * 2 + [1 / cfg.intruder_speed] * 2), m),
@@ -293,7 +289,7 @@ class DefenseEnv(NamedRewards, MujocoParallelEnv[DefenseConfig]):
         base = np.abs(z)
         base += self._mask
         self._zv, self._z, self._rel, self._dist, self._base_distance = zv, z, rel, dist, base
-        self._order = np.argsort(dist + self._sort_offset, axis=1)  # see BASE, SELF, FIRST_DEFENDER
+        observed_bodies(dist, n, self._k_intruders, self._k_defenders, self._order_columns, self._info_order)
         self._seen_cache = None
 
     def _seen(self) -> np.ndarray:
@@ -301,7 +297,7 @@ class DefenseEnv(NamedRewards, MujocoParallelEnv[DefenseConfig]):
         the base's and the observed bodies' (zeros for empty slots); computed once per step."""
         if self._seen_cache is None:
             L = self._layout
-            seen = self._zv[self._order[:, L.order_columns]]
+            seen = self._zv[self._order_columns]
             seen[:, 1:] -= seen[:, :1]
             seen[:, 2:] *= L.flags[self._left][:, None]
             self._seen_cache = seen
@@ -327,7 +323,7 @@ class DefenseEnv(NamedRewards, MujocoParallelEnv[DefenseConfig]):
     def _distances(self) -> np.ndarray:
         """(n, 3): each defender's distance to the base, to its nearest intruder in play (inf
         when none) and to its nearest other defender (inf when alone)."""
-        out = self._dist[self._arange_n[:, None], self._order[:, self._info_columns]]
+        out = self._dist[self._arange_n[:, None], self._info_order]
         if self._n == 1:
             out[:, 2] = np.inf
         return out

@@ -15,26 +15,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _pick(values: np.ndarray, count: int, chosen: np.ndarray) -> None:
-    """The `count` indices of the smallest `values`, smallest first (ties: lower index)."""
-    n = values.shape[0]
-    for s in range(count):
-        best, at = np.inf, -1
-        for j in range(n):
-            v = values[j]
-            if (v < best or at < 0) and not _taken(chosen, s, j):
-                best, at = v, j
-        chosen[s] = at
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _taken(chosen: np.ndarray, s: int, j: int) -> bool:
-    for t in range(s):
-        if chosen[t] == j:
-            return True
-    return False
+from iso_mj.worlds.kernels import smallest
 
 
 @numba.njit(cache=True, nogil=True)
@@ -83,7 +64,7 @@ def navigation_observations(
                 closest = d
         nearest_distance[i] = closest
         if k:
-            _pick(distance, k, near)
+            smallest(distance, k, near)
             for s in range(k):
                 j = near[s]
                 row[nb_pos + 2 * s] = pos[j, 0] - px
@@ -95,7 +76,7 @@ def navigation_observations(
             for o in range(n_obstacles):
                 gap_x[o], gap_y[o] = obstacles[o, 0] - px, obstacles[o, 1] - py
                 gap[o] = np.hypot(gap_x[o], gap_y[o]) - radii[o]
-            _pick(gap, m, near_ob)
+            smallest(gap, m, near_ob)
             for s in range(m):
                 o = near_ob[s]
                 row[ob_pos + 2 * s] = gap_x[o]
