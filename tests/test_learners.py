@@ -88,7 +88,10 @@ def test_ippo_reuses_mappo_and_differs_only_in_the_value_input():
     spec = env_spec(make_env("navigation", n_agents=3, max_steps=10))
     m, i = make_learner("mappo", spec, seed=0), make_learner("ippo", spec, seed=0)
     assert m.centralised_critic and not i.centralised_critic
-    assert m.critic[0].in_features == spec.state_dim + 3 and i.critic[0].in_features == spec.obs_dim + 3
+    # MAPPO: the agent-specific state [s, o_i, id_i]; without critic_obs, [s, id_i]; IPPO: [o_i, id_i].
+    assert m.critic[0].in_features == spec.state_dim + spec.obs_dim + 3 and i.critic[0].in_features == spec.obs_dim + 3
+    plain = make_learner("mappo", spec, {"critic_obs": False}, seed=0)
+    assert plain.critic[0].in_features == spec.state_dim + 3
     for pm, pi in zip(m.actor.parameters(), i.actor.parameters()):  # same seed: the same actor
         assert torch.equal(pm, pi)
 
@@ -301,3 +304,19 @@ def test_box_gaussian_moves_its_mean_to_the_best_action(tmp_path):
     s = train(lambda i: OneActionPays(box=True), "mappo",
               {"steps": 4096, "num_envs": 2, "eval_every": 4096, "eval_episodes": 4}, cfg, out=tmp_path)
     assert s["acr"] > -0.15 * 16  # greedy actions within 0.15 of 0.5 on average (start: mean 0, ACR -8)
+
+
+def test_a_checkpoint_from_before_critic_obs_loads_with_the_old_value_input():
+    # Checkpoints written before MAPPOConfig.critic_obs existed lack the key; they valued [s, id_i].
+    from iso_mj.experiment.checkpoints import learner_from_checkpoint
+
+    spec = env_spec(make_env("navigation", n_agents=3, max_steps=10))
+    old = make_learner("mappo", spec, {"critic_obs": False}, seed=0)
+    config = old.config.model_dump()
+    del config["critic_obs"]
+    payload = {"spec": spec.to_dict(), "learner": "mappo", "learner_config": config, "seed": 0,
+               "learner_state": old.state_dict()}
+    back = learner_from_checkpoint(payload)
+    assert not back.config.critic_obs and back.critic[0].in_features == spec.state_dim + 3
+    for p, q in zip(old.critic.parameters(), back.critic.parameters()):
+        assert torch.equal(p, q)

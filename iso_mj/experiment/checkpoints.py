@@ -29,7 +29,7 @@ import torch
 
 from iso_mj.atomic import atomic_write
 from iso_mj.experiment.spec import env_spec
-from iso_mj.learners.base import EnvSpec, Learner, make_learner
+from iso_mj.learners.base import EnvSpec, Learner, checkpoint_config, make_learner
 from iso_mj.rollout import LearnerPolicy
 from iso_mj.safe_load import safe_torch_load
 
@@ -109,7 +109,8 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
 
 def learner_from_checkpoint(payload: dict[str, Any]) -> Learner:
     spec = EnvSpec.from_dict(payload["spec"])
-    learner = make_learner(payload["learner"], spec, payload["learner_config"], seed=payload.get("seed", 0))
+    config = checkpoint_config(payload["learner"], payload["learner_config"])
+    learner = make_learner(payload["learner"], spec, config, seed=payload.get("seed", 0))
     learner.load_state_dict(payload["learner_state"])
     return learner
 

@@ -130,7 +130,18 @@ class ActOutput(NamedTuple):
 
 
 class LearnerConfig(_Strict):
-    """Base of every learner config (strict: unknown keys are errors naming the field)."""
+    """Base of every learner config (strict: unknown keys are errors naming the field).
+
+    ``added_fields``: fields added after checkpoints of this learner were first written,
+    each with the value that rebuilds those older checkpoints (which lack the key)."""
+
+    added_fields: ClassVar[dict[str, Any]] = {}
+
+
+def checkpoint_config(name: str, values: dict[str, Any]) -> dict[str, Any]:
+    """A learner config read from a checkpoint, with the pre-field values of `added_fields`
+    where the checkpoint predates them (a new default must not reshape an old network)."""
+    return {**_entry(name).config_cls.added_fields, **values}
 
 
 class Learner:

@@ -15,8 +15,9 @@ The behaviour log-probabilities and values are recomputed at the start of ``upda
 with the networks that acted (they have not changed since the rollout began), so the
 learner needs nothing from ``act`` but the unclipped Box samples.
 
-Values.  MAPPO: V(s, id_i) on the env state (Transition.state) with agent i's one-hot id
-(rewards are per agent, so is the value).  IPPO (``ippo.py``): V(o_i, id_i), the same
+Values.  MAPPO: V(s, o_i, id_i) on the env state (Transition.state), agent i's own
+observation and its one-hot id: the agent-specific global state of Yu et al. (2022,
+Sec. 5.2; ``critic_obs=False`` drops o_i).  Rewards are per agent, so is the value.  IPPO (``ippo.py``): V(o_i, id_i), the same
 learner otherwise.  The value net predicts normalised returns (``ValueNorm``).
 
 GAE (Schulman et al. 2016), per agent slot, with lambda = 0.95:
@@ -87,6 +88,10 @@ class MAPPOConfig(LearnerConfig):
     value_norm: bool = Field(True, description="Normalise value targets with running statistics (ValueNorm).")
     advantage_norm: bool = Field(True, description="Normalise advantages over the rollout's agents in play.")
     agent_id: bool = Field(True, description="One-hot agent id appended to the actor's (and value's) input.")
+    added_fields: ClassVar[dict] = {"critic_obs": False}  # runs before 2026-12-16 valued [s, id_i]
+
+    critic_obs: bool = Field(True, description="Agent-specific global state (Yu et al. 2022, Sec. 5.2): the value "
+                             "reads [s, o_i, id_i]; False: [s, id_i].")
     log_std_init: float = Field(0.0, description="Initial log-std of the Box Gaussian (normalised units).")
 
 
@@ -229,8 +234,8 @@ class MAPPO(Learner):
         return self.spec.obs_dim + self._eye.shape[1]
 
     def _critic_dim(self) -> int:
-        """MAPPO: the env state and the agent id."""
-        return self.spec.state_dim + self._eye.shape[1]
+        """MAPPO: the env state, the agent's own observation (``critic_obs``) and its id."""
+        return self.spec.state_dim + self.spec.obs_dim * self.config.critic_obs + self._eye.shape[1]
 
     def _actor_in(self, obs: Tensor) -> Tensor:
         """(..., N, d) -> (..., N, d + N): the observation and the one-hot agent id."""
@@ -239,9 +244,14 @@ class MAPPO(Learner):
         return torch.cat([obs, self._eye.expand(*obs.shape[:-1], self.N)], -1)
 
     def _critic_in(self, obs: Tensor, state: Tensor) -> Tensor:
-        """(..., N, d), (..., S) -> (..., N, S + N): V(s, id_i) (IPPO overrides this)."""
+        """(..., N, d), (..., S) -> (..., N, S [+ d] + N): V(s, [o_i,] id_i) (IPPO overrides this).
+
+        The agent-specific state: a value that must find agent i's own goal and distance in
+        the joint state through its id alone explained < 0.25 of the return variance on
+        navigation n = 4; the observation hands it over."""
         s = state.unsqueeze(-2).expand(*state.shape[:-1], self.N, state.shape[-1])
-        return torch.cat([s, self._eye.expand(*s.shape[:-1], self._eye.shape[1])], -1)
+        parts = [s, obs] if self.config.critic_obs else [s]
+        return torch.cat([*parts, self._eye.expand(*s.shape[:-1], self._eye.shape[1])], -1)
 
     # ------------------------------------------------------------------ Box units
 
