@@ -529,7 +529,6 @@ class DefenseOnlineLabeller:
         w, k = self.params.window, len(labeller.centroids)
         self._centroids_t = np.ascontiguousarray(labeller.scaled_centroids().transpose(1, 2, 0))  # (Tw, 5, k)
         self._costs = np.zeros((n_agents, w, w, k))  # [robot, ring slot, centroid frame, centroid]
-        self._new_costs = np.zeros((n_agents, w, k))
         self._raw = np.zeros((1, n_agents, len(FEATURE_NAMES)))
         self._clusters = np.zeros(n_agents, dtype=np.int64)
         self._t = 0
@@ -568,11 +567,9 @@ class DefenseOnlineLabeller:
         w, lab = self.params.window, self.labeller
         frame = (self._raw[0] - lab.mean) / lab.std
         slot = self._t % w
-        frame_costs(frame, self._centroids_t, self._new_costs)
+        frame_costs(frame, self._centroids_t, self._costs[:, slot])  # straight into its ring slot
         if self._t == 0:
-            self._costs[:] = self._new_costs[:, None]  # same edge padding as sliding_windows
-        else:
-            self._costs[:, slot] = self._new_costs
+            self._costs[:] = self._costs[:, :1]  # same edge padding as sliding_windows
         self._t += 1
         nearest_from_costs(self._costs, self._t % w, self._clusters)
         labels = lab.names[self._clusters]
