@@ -96,7 +96,8 @@ def settings(args) -> dict:
     run = {"steps": args.steps, "num_envs": args.num_envs, "eval_every": args.eval_every,
            "eval_episodes": args.eval_episodes}
     learners = {a: {**BENCH_LEARNER.get(a, {}), **over_l} for a in args.algos}
-    return {"world": args.world, "n_agents": args.n, "env": env_cfg, "run": run, "learners": learners}
+    return {"world": args.world, "n_agents": args.n, "env": env_cfg, "run": run, "learners": learners,
+            "discrete_actions": args.discrete_actions or None}
 
 
 def world_env(args, st: dict):
@@ -108,7 +109,12 @@ def world_env(args, st: dict):
         return module.parallel_env(N=args.n, **st["env"])
     from iso_mj.worlds import make_env
 
-    return make_env(args.world, n_agents=args.n, **st["env"])
+    env = make_env(args.world, n_agents=args.n, **st["env"])
+    if args.discrete_actions:  # e.g. defense's Box (2,) as Discrete(9) for every learner
+        from iso_mj.envs.wrappers import DiscretiseActions
+
+        env = DiscretiseActions(env, args.discrete_actions)
+    return env
 
 
 # ---------------------------------------------------------------------------
@@ -341,6 +347,8 @@ def main() -> int:
     ap.add_argument("--independent-root", default=str(ROOT / "results"),
                     help="where IPPO's R_indep goes (<root>/independent/<world>_n<n>.json)")
     ap.add_argument("--set", action="append", default=[], help="learner key=value or env.key=value (YAML value)")
+    ap.add_argument("--discrete-actions", type=int, default=0, metavar="K",
+                    help="run every learner through DiscretiseActions(K) (Box worlds; 0 = the world's own actions)")
     ap.add_argument("--aggregate-only", action="store_true", help="only re-read finished runs and redraw")
     ap.add_argument("--cost", action="store_true", help="only time act / observe / update (no training)")
     ap.add_argument("--child", help=argparse.SUPPRESS)  # "algo:seed": run one, in this process
