@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import sys
 from typing import Any
 
@@ -413,7 +414,7 @@ def train_command(
             callbacks.append(replays)
         runner = Runner(lambda i: adapt_env(algo, make_env(scenario, seed=seed, **env_over))[0], algo,
                         run_cfg, learner_over, out=out, callbacks=callbacks, resume=resume,
-                        meta={"world": scenario.removesuffix("_v0"), "n_agents": agents, "env": env_over, **adapted},
+                        meta={"world": re.sub(r"_v\d+$", "", scenario), "n_agents": agents, "env": env_over, **adapted},
                         force=force)
         summary = runner.run()
     except (ConfigError, CheckpointError, RunFolderError) as error:
