@@ -106,29 +106,56 @@ def bench_env_overhead(world: str, sizes: list[int], steps: int, repeats: int) -
             print(f"{n:>5} {label:>14} {best_env * 1e6:>12.1f} {best_raw * 1e6:>10.1f} {best_env / best_raw:>7.2f}")
 
 
-def measure_overhead(env, steps: int, repeats: int) -> tuple[float, float]:
-    """(best seconds per env.step, best seconds per frame_skip raw mj_steps), interleaved rounds."""
+def measure_overhead(env, steps: int, repeats: int, chunk: int = 20) -> tuple[float, float, float]:
+    """(env.step seconds, frame_skip raw mj_step seconds, their ratio), each the median over
+    chunks of `chunk` steps: a chunk of env steps, then the same controls replayed raw from
+    the chunk's start state on a second MjData of the same model. Chunks this short put a
+    burst of load from other processes on both sides of a ratio alike."""
+    model, data = env.model, env.data
+    raw = mujoco.MjData(model)
     actions = random_action_dicts(env, 256, seed=env.n_agents)
-    best_env, best_raw = np.inf, np.inf
-    for r in range(repeats):
-        per_env, controls, start = time_env_steps(env, actions, steps, seed=r)
-        per_raw = time_raw_physics(env, controls, start)
-        best_env, best_raw = min(best_env, per_env), min(best_raw, per_raw)
-    return best_env, best_raw
+    env_times, raw_times, ratios = [], [], []
+    k = 0
+    for r in range(repeats * max(1, steps // chunk)):
+        if r % max(1, steps // chunk) == 0 or len(env.agents) < env.n_agents:
+            env.reset(seed=r)  # untimed; a full team throughout
+        raw.qpos[:], raw.qvel[:], raw.act[:] = data.qpos, data.qvel, data.act
+        raw.mocap_pos[:], raw.mocap_quat[:], raw.eq_active[:] = data.mocap_pos, data.mocap_quat, data.eq_active
+        mujoco.mj_forward(model, raw)
+        controls, elapsed = [], 0.0
+        while len(controls) < chunk and len(env.agents) == env.n_agents:
+            step_actions = {a: actions[k % len(actions)][a] for a in env.agents}
+            k += 1
+            t0 = time.perf_counter()
+            env.step(step_actions)
+            elapsed += time.perf_counter() - t0
+            controls.append(data.ctrl.copy())
+        if not controls:
+            continue
+        t0 = time.perf_counter()
+        for ctrl in controls:
+            raw.ctrl[:] = ctrl
+            mujoco.mj_step(model, raw, nstep=env.frame_skip)
+        raw_elapsed = time.perf_counter() - t0
+        env_times.append(elapsed / len(controls))
+        raw_times.append(raw_elapsed / len(controls))
+        ratios.append(elapsed / raw_elapsed)
+    return float(np.median(env_times)), float(np.median(raw_times)), float(np.median(ratios))
 
 
 def bench_overhead_all_worlds(n: int, steps: int, repeats: int, profile: bool) -> None:
     """Every registered world at `n`, labels on and off, side by side in one run."""
     from iso_mj.worlds import WORLDS
 
-    print(f"\n## env overhead at n = {n}: env.step / (frame_skip x raw mj_step), goal <= 1.3 with labels on")
+    print(f"\n## env overhead at n = {n}: env.step / (frame_skip x raw mj_step), medians over 20-step chunks, "
+          "goal <= 1.3 with labels on")
     print(f"{'world':>11} {'labels':>7} {'env.step us':>12} {'raw us':>10} {'ratio':>7}")
     for world in WORLDS:
         for labels in (True, False):
             env = make_env(world, n_agents=n, seed=0, max_steps=100_000, intent_labels=labels)
-            per_env, per_raw = measure_overhead(env, steps, repeats)
+            per_env, per_raw, ratio = measure_overhead(env, steps, repeats)
             print(f"{world:>11} {'on' if labels else 'off':>7} {per_env * 1e6:>12.1f} {per_raw * 1e6:>10.1f} "
-                  f"{per_env / per_raw:>7.2f}", flush=True)
+                  f"{ratio:>7.2f}", flush=True)
     if profile:
         import cProfile
         import pstats
@@ -192,11 +219,11 @@ def bench_scale(sizes: list[int], steps: int, repeats: int) -> None:
             t0 = time.perf_counter()
             env = scaled_env(world, n)
             built = time.perf_counter() - t0
-            per_env, per_raw = measure_overhead(env, steps, repeats)
+            per_env, per_raw, ratio = measure_overhead(env, steps, repeats)
             g1 = gain_forward_seconds(env, 1, max(3, repeats))
             g32 = gain_forward_seconds(env, 32, max(3, repeats))
             print(f"{world:>11} {n:>4} {env.config.arena_size:>8.0f} {built:>8.1f} {1 / per_env:>8,.0f} "
-                  f"{per_env / per_raw:>9.2f} {g1 * 1e3:>12.2f} {g32 * 1e3:>13.2f}", flush=True)
+                  f"{ratio:>9.2f} {g1 * 1e3:>12.2f} {g32 * 1e3:>13.2f}", flush=True)
 
 
 def bench_against_mpe(sizes: list[int], steps: int, repeats: int) -> None:
