@@ -1,9 +1,10 @@
 """Intention labels for the three worlds (paper 3.2.4): rules, DTW clustering, auto-checks.
 
-Pure numpy/scipy: no torch, no MuJoCo, no env imports. Each world has a batch
-API over whole trajectories ((T, n, ...) -> (T, n) int64) and an online,
-per-step labeller for the envs; labels index the world's intent tuple and
-NO_LABEL (-1) marks a robot that is not alive.
+numpy/scipy, with the per-step loops compiled by numba (kernels.py): no torch, no
+MuJoCo, no env imports. Each world has a batch API over whole trajectories
+((T, n, ...) -> (T, n) int64) and an online, per-step labeller for the envs, both
+through the same kernel; labels index the world's intent tuple and NO_LABEL (-1)
+marks a robot that is not alive.
 """
 
 from iso_mj.intent.checks import CheckResult, auto_check_collection, auto_check_navigation
