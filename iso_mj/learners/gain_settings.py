@@ -12,12 +12,12 @@ from __future__ import annotations
 import copy
 from typing import Any
 
-from pydantic import ValidationError, create_model, model_validator
+from pydantic import Field, ValidationError, create_model, model_validator
 
 from iso_mj.learners.base import LearnerConfig
 from iso_mj.models.gain_config import GAINConfig
 
-__all__ = ["GAIN_SETTINGS", "GAINSettings"]
+__all__ = ["GAIN_SETTINGS", "GAINSettings", "ISOSettings"]
 
 # learner config field -> GAINConfig field. Only these five are a learner's (the rest, such
 # as sparse attention, keep GAINConfig's defaults); adding one here adds the field.
@@ -54,3 +54,21 @@ GAINSettings = create_model(
     "GAINSettings", __base__=_GAINSettingsBase, __module__=__name__,
     __doc__="GAIN's sizes and loss weight, under a learner's names; see the module docstring.", **_fields(),
 )
+
+
+class ISOSettings(GAINSettings):
+    """What both ISO-MAGCG configs share (the on-policy default and Algorithm 1's replay
+    core): GAIN's settings, the paper's switches (the ablations) and AGEA's constants.
+    Each config adds its own nets, rates and the fields whose defaults differ (agea_beta)."""
+
+    lr_intent: float = Field(5e-4, gt=0, description="GAIN learning rate (Table 5).")
+    alpha1: float = Field(1.0, ge=0, description="Weight of L_intent in GAIN's loss (the paper names it, gives no value).")
+    alpha2: float = Field(1.0, ge=0, description="Weight of the value (critic) loss in GAIN's loss: co-evolution; "
+                          "unused with iso=False (the paper names it, gives no value).")
+    gain: bool = Field(True, description="Use GAIN intentions (False = the 'w/o GAIN' ablation).")
+    iso: bool = Field(True, description="The value (critic) loss reaches GAIN (False = 'w/o ISO': GAIN trained by L_intent alone).")
+    agea: bool = Field(True, description="AGEA contribution weights w = softmax(c / tau) (False = uniform, 'w/o AGEA').")
+    fallback_intents: int = Field(4, ge=1, description="|I| when the env gives no intention labels (GAIN then learns from the value loss and KL).")
+    agea_tau: float = Field(1.0, gt=0, description="AGEA temperature tau (paper: 1.0).")
+    agea_mu: float = Field(0.1, ge=0, description="Weight mu of AGEA's proximal term mu/2 KL(pi || pi_hat).")
+    agea_eps: float = Field(1e-2, gt=0, description="Spreads of contributions below eps * mean|V(N)| count as noise (agea.contributions).")

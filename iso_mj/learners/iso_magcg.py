@@ -74,14 +74,14 @@ from torch import Tensor
 from iso_mj.learners.agea import PolicyEstimate, agea_weights, coalition_values, contributions
 from iso_mj.learners.base import ActOutput, EnvSpec, NonFiniteLossError, Transition, register
 from iso_mj.learners.mappo import MAPPO, MAPPOConfig, RolloutBuffer
-from iso_mj.learners.gain_settings import GAINSettings
+from iso_mj.learners.gain_settings import ISOSettings
 from iso_mj.models.gain import GAIN
 from iso_mj.models.nets import forward_fast
 
 __all__ = ["ISOMAGCG", "ISOMAGCGConfig"]
 
 
-class ISOMAGCGConfig(MAPPOConfig, GAINSettings):
+class ISOMAGCGConfig(MAPPOConfig, ISOSettings):
     """ISO-MAGCG hyperparameters: Table 5 where it gives them, MAPPO's PPO defaults otherwise."""
 
     actor_hidden: tuple[int, ...] = Field((256, 128, 64), description="Actor MLP hidden sizes (Table 5).")
@@ -89,22 +89,12 @@ class ISOMAGCGConfig(MAPPOConfig, GAINSettings):
     activation: Literal["tanh", "relu"] = Field("relu", description="Hidden activation (Table 5: ReLU).")
     lr_actor: float = Field(3e-4, gt=0, description="Actor learning rate (Table 5).")
     lr_critic: float = Field(1e-3, gt=0, description="Value learning rate (Table 5).")
-    lr_intent: float = Field(5e-4, gt=0, description="GAIN learning rate (Table 5).")
-    alpha1: float = Field(1.0, ge=0, description="Weight of L_intent in GAIN's loss (the paper names it, gives no value).")
-    alpha2: float = Field(1.0, ge=0, description="Weight of the value loss in GAIN's loss (co-evolution; 0 with iso=False).")
-    gain: bool = Field(True, description="Use GAIN intentions (False = the 'w/o GAIN' ablation).")
-    iso: bool = Field(True, description="The value loss reaches GAIN (False = 'w/o ISO': GAIN trained by L_intent alone).")
-    agea: bool = Field(True, description="Contribution weights on the policy gradient (False = uniform, 'w/o AGEA').")
-    fallback_intents: int = Field(4, ge=1, description="|I| when the env gives no intention labels (GAIN then learns from L_V and KL).")
     gain_epochs: int = Field(4, ge=0, description="GAIN steps per update, after the PPO epochs (ours).")
     gain_batch: int = Field(256, ge=1, description="Team-steps per GAIN step and per AGEA estimate (Table 5 batch size).")
-    agea_tau: float = Field(1.0, gt=0, description="AGEA temperature tau (paper: 1.0).")
     agea_beta: float = Field(0.2, gt=0, le=1, description=(
         "EMA rate beta of pi_hat, per update (the paper gives none). Measured on navigation n = 4: at 0.01 "
         "pi_hat lags the whole run and the proximal term holds the policy back (entropy 1.30 and greedy TSR "
         "0.30 at 200k steps); at 0.2 it learns as with mu = 0 (entropy 0.58, sampled TSR 0.90 at 160k)."))
-    agea_mu: float = Field(0.1, ge=0, description="Weight mu of the proximal term mu/2 KL(pi || pi_hat).")
-    agea_eps: float = Field(1e-2, gt=0, description="Spreads of contributions below eps * mean|V(N)| count as noise.")
     agea_mask_prob: float = Field(0.25, ge=0, lt=1, description="Chance that each other robot is masked out of a value input in training.")
 
 

@@ -135,7 +135,7 @@ from iso_mj.learners.base import (
     Transition,
     register,
 )
-from iso_mj.learners.gain_settings import GAINSettings
+from iso_mj.learners.gain_settings import ISOSettings
 from iso_mj.learners.offpolicy import run_due_updates
 from iso_mj.models.gain import GAIN
 
@@ -144,14 +144,13 @@ __all__ = ["ISOMAGCGReplay", "ISOMAGCGReplayConfig", "action_values", "expected_
 Critic = Callable[[Tensor, Tensor, Tensor], Tensor]
 
 
-class ISOMAGCGReplayConfig(GAINSettings):
+class ISOMAGCGReplayConfig(ISOSettings):
     """ISO-MAGCG hyperparameters; defaults are the paper's Table 5 where it gives them."""
 
     actor_hidden: tuple[int, ...] = Field((256, 128, 64), description="Actor MLP hidden sizes (Table 5), ReLU.")
     critic_hidden: tuple[int, ...] = Field((256, 128, 64), description="Critic MLP hidden sizes (Table 5), ReLU.")
     lr_actor: float = Field(3e-4, gt=0, description="Actor learning rate (Table 5).")
     lr_critic: float = Field(1e-3, gt=0, description="Critic learning rate (Table 5).")
-    lr_intent: float = Field(5e-4, gt=0, description="GAIN learning rate (Table 5).")
     gamma: float = Field(0.99, ge=0, le=1, description="Discount factor (Table 5).")
     tau: float = Field(0.05, gt=0, le=1, description="Soft target update coefficient (Table 5: 0.005, too slow to "
                                                      "propagate values in a benchmark's updates; module docstring).")
@@ -162,16 +161,7 @@ class ISOMAGCGReplayConfig(GAINSettings):
     buffer_size: int = Field(100_000, ge=1, description="Replay capacity in transitions (one world step each). Ours.")
     learning_starts: int = Field(1000, ge=0, description="Transitions stored before the first update. Ours.")
     update_every: float = Field(1.0, gt=0, description="Transitions stored per gradient update (K worlds add K per step). Ours.")
-    alpha1: float = Field(1.0, ge=0, description="Weight of L_intent in L_total (paper names it, gives no value).")
-    alpha2: float = Field(1.0, ge=0, description="Weight of sum_j L_Q_j in L_total (paper names it, gives no value).")
-    gain: bool = Field(True, description="Use GAIN intentions (False = the 'no GAIN' ablation).")
-    iso: bool = Field(True, description="Critic TD loss backpropagates into GAIN (False = 'no ISO': GAIN trained apart).")
-    agea: bool = Field(True, description="Contribution weights w = softmax(c / tau) (False = uniform weights).")
-    fallback_intents: int = Field(4, ge=1, description="|I| when the env has no intention labels (GAIN then learns from L_Q and KL only).")
-    agea_tau: float = Field(1.0, gt=0, description="AGEA temperature tau.")
     agea_beta: float = Field(0.01, gt=0, le=1, description="AGEA EMA rate beta of the policy estimates.")
-    agea_mu: float = Field(0.1, ge=0, description="AGEA proximal weight mu.")
-    agea_eps: float = Field(1e-2, gt=0, description="Spreads of contributions below eps * mean|V(N)| count as noise (agea.contributions).")
     critic_mask_prob: float = Field(0.25, ge=0, lt=1, description="Chance that each non-focal robot is masked out of a "
                                                                   "critic training input (with agea; module docstring).")
     entropy_coef: float = Field(0.01, ge=0, description="Entropy bonus of the discrete actor (keeps exploring). Ours.")
