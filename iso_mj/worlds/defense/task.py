@@ -45,7 +45,7 @@ from iso_mj.envs.base import MujocoParallelEnv, StepOutcome
 from iso_mj.intent.dtw import DEFENSE_INTENTS, DefenseClusterLabeller, DefenseOnlineLabeller
 from iso_mj.resources import asset_path
 from iso_mj.sim import PlacementError, World, sample_separated
-from iso_mj.worlds.defense.kernels import observed_bodies
+from iso_mj.worlds.kernels import observed_bodies
 from iso_mj.worlds.defense.physics import BODY_RADIUS, DefensePhysics
 from iso_mj.worlds.layout import Block
 from iso_mj.worlds.layout import ObservationLayout as Columns

@@ -33,7 +33,7 @@ from iso_mj.envs.base import MujocoParallelEnv, StepOutcome
 from iso_mj.intent.rules import NAVIGATION_INTENTS, NavigationLabeller
 from iso_mj.sim import PlacementError, World, sample_separated
 from iso_mj.worlds.layout import Block, ObservationLayout
-from iso_mj.worlds.navigation.kernels import navigation_observations
+from iso_mj.worlds.kernels import navigation_observations
 from iso_mj.worlds.navigation.physics import ROBOT_RADIUS, NavigationPhysics
 from iso_mj.worlds.rewards import NamedRewards
 
