@@ -263,6 +263,20 @@ def test_evaluation_runs_greedy_and_sampled_and_reports_both(tmp_path):
     assert line["acr"] is not None and line["acr_sampled"] is not None
 
 
+def test_evaluation_reports_each_reward_terms_return(tmp_path):
+    # What a policy earns, by name: the terms' returns add up to the evaluation return.
+    env = lambda i: make_env("navigation", n_agents=2, max_steps=30, reward_progress=1.0)  # noqa: E731
+    Runner(env, "mappo", {"steps": 60, "num_envs": 1, "eval_every": 60, "eval_episodes": 2}, {"rollout_length": 16},
+           out=tmp_path).run()
+    line = json.loads((tmp_path / "metrics.jsonl").read_text().splitlines()[-1])
+    for suffix in ("", "_sampled"):
+        terms = {k: v for k, v in line.items() if k.startswith("return/") and k.endswith(suffix)
+                 and (suffix or not k.endswith("_sampled"))}
+        assert {f"return/{t}{suffix}" for t in ("step", "target", "collision", "progress")} <= set(terms)
+        assert terms[f"return/step{suffix}"] < 0 and terms[f"return/progress{suffix}"] != 0
+        assert sum(terms.values()) == pytest.approx(line[f"acr{suffix}"], abs=1e-4)
+
+
 def test_sampled_evaluation_leaves_training_unchanged(tmp_path):
     """The sampled pass runs on a forked torch generator: training draws are what they were."""
     run = {"steps": 40, "num_envs": 1, "eval_every": 40, "eval_episodes": 2}

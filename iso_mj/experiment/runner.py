@@ -58,6 +58,7 @@ from iso_mj.experiment.run_folder import RunFolder
 from iso_mj.experiment.spec import env_spec
 from iso_mj.learners.base import Learner, NonFiniteLossError, Transition, learner_config, make_learner
 from iso_mj.rollout import IntentScore, Layout, LearnerPolicy, Rollout, WorldSeeds, run_episodes
+from iso_mj.worlds.rewards import RETURN_PREFIX
 
 # Callback, RichProgress, RunConfig and env_spec live in loggers.py, run_config.py and spec.py;
 # re-exported for callers.
@@ -216,10 +217,16 @@ class Runner:
         score = IntentScore(policy)
         records, _ = run_episodes(None, policy, len(self.eval_seeds), 0, seeds=self.eval_seeds,
                                   rollout=self.eval_rollout, subscribers=[score])
+        terms: dict[str, list[float]] = {}  # each reward term's team return: what the policy earns by name
+        for r in records:
+            for key, value in r["stats"].items():
+                if key.startswith(RETURN_PREFIX):
+                    terms.setdefault(f"return/{key.removeprefix(RETURN_PREFIX)}", []).append(value)
         return {"tsr": task_success_rate([r["success"] for r in records]),
                 "acr": average_cumulative_reward([r["return"] for r in records]),
                 "intent_accuracy": score.accuracy.value,
-                "mean_length": float(np.mean([r["length"] for r in records]))}
+                "mean_length": float(np.mean([r["length"] for r in records])),
+                **{key: float(np.mean(values)) for key, values in sorted(terms.items())}}
 
     def evaluate(self) -> dict:
         """Greedy actions (tsr, acr, intent_accuracy, mean_length: the headline figures) and
