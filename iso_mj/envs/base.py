@@ -94,6 +94,10 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
         self._observation_spaces = {a: self._make_observation_space() for a in self.possible_agents}
         self._example_space = self._action_spaces[self.possible_agents[0]]
         self._uniform_bounds = _uniform_bounds(self._example_space)
+        space = self._example_space
+        self._discrete_range: tuple[int, int] | None = (
+            (int(space.start), int(space.start + space.n)) if isinstance(space, gymnasium.spaces.Discrete) else None
+        )
         self.state_space: gymnasium.spaces.Box = self._make_state_space()
         self._rng = np.random.default_rng(config.seed)
         self.agents: list[str] = []
@@ -295,19 +299,24 @@ class MujocoParallelEnv(ParallelEnv, Generic[ConfigT]):
     def _all_ok(self, values: np.ndarray, n_live: int) -> bool:
         """Vectorised check of the stacked actions (the fast path of every step)."""
         space = self._example_space
-        if isinstance(space, gymnasium.spaces.Discrete):
-            return (
-                values.dtype.kind in "iu"
-                and values.shape == (n_live,)
-                and space.start <= values.min()
-                and values.max() < space.start + space.n
-            )
+        # Python's min/max over .tolist() rather than numpy reductions: at the sizes of a
+        # step (tens of numbers) each numpy reduction costs ~3 us of call overhead, the
+        # builtins a fraction of that.
+        if self._discrete_range is not None:
+            if values.dtype.kind not in "iu" or values.shape != (n_live,):
+                return False
+            flat = values.tolist()
+            low, stop = self._discrete_range
+            return low <= min(flat) and max(flat) < stop
         if values.dtype.kind not in "fiu" or values.shape != (n_live, *space.shape):
             return False
-        # NaN fails every comparison, so finite bounds also reject NaN and inf.
         if self._uniform_bounds is not None:
             low, high = self._uniform_bounds
-            return bool(low <= values.min() and values.max() <= high)
+            flat = values.ravel().tolist()
+            # A NaN can hide from min/max but never from the sum (NaN, or inf - inf, is
+            # NaN there); infinities fail the finite bounds.
+            total = sum(flat)
+            return total == total and low <= min(flat) and max(flat) <= high
         return bool((values >= space.low).all() and (values <= space.high).all())
 
     def _action_ok(self, action: Any) -> bool:

@@ -206,8 +206,8 @@ class World:
         Once per env step, not per substep (MuJoCo's warning counters persist until a reset,
         so nothing is missed): MuJoCo's own mj_checkPos / mj_checkVel on the final state (a
         NaN, inf or huge value sets mjWARN_BADQPOS / BADQVEL, as it does at every substep),
-        one read of the warning counters and one vectorised bound on the robots' positions;
-        about 10 us in all (measured in tools-free micro-timings on this 2-core machine)."""
+        one read of the warning counters and one bound on the robots' positions;
+        a few us in all (measured in tools-free micro-timings on this 2-core machine)."""
         mujoco.mj_checkPos(self.model, self.data)
         mujoco.mj_checkVel(self.model, self.data)
         if any(self._warnings.tolist()):
@@ -217,7 +217,10 @@ class World:
             raise PhysicsError(name, f"at DOF {info}" if name.startswith("mjWARN_BADQ") else f"MuJoCo's info {info}")
         if self.robot_bound < np.inf and len(self.robot_body_ids):
             xy = self._robot_xy if self._robot_xy is not None else self.data.xpos[self.robot_body_ids, :2]
-            if max(xy.max(), -xy.min()) > self.robot_bound:
+            # Builtin min/max over one .tolist() (~1 us at n = 10) rather than two numpy
+            # reductions (~3 us each in call overhead alone).
+            flat = xy.ravel().tolist()
+            if max(flat) > self.robot_bound or -min(flat) > self.robot_bound:
                 xy = self.data.xpos[self.robot_body_ids, :2]
                 i = int(np.argmax(np.abs(xy).max(axis=1)))
                 raise PhysicsError(

@@ -26,6 +26,7 @@ class NamedRewards:
     reward_term_names: ClassVar[tuple[str, ...]] = ()
     _n: int
     _live: np.ndarray
+    agents: list[str]
 
     def _reset_reward_terms(self) -> None:
         """No reward yet (at reset): every term zero."""
@@ -35,10 +36,16 @@ class NamedRewards:
     def _record_reward_terms(self, terms: dict[str, np.ndarray], events: dict[str, float]) -> None:
         """Keep this step's `terms` (name -> (n,) per robot) and add the team's sum of each
         over the robots in play to `events` as `return_<term>` (summed into episode_stats)."""
-        live = self._live
         self._terms = terms
-        self._team_terms = {term: float(values[live].sum()) for term, values in terms.items()}
-        for term, value in self._team_terms.items():
+        if len(self.agents) == self._n:  # all in play (most steps): no masking copy per term
+            team = {term: float(values.sum()) for term, values in terms.items()}
+        else:
+            live = self._live
+            team = {term: float(values[live].sum()) for term, values in terms.items()}
+        # Not one stacked (terms, n).sum(axis=1): numpy sums rows of a 2-D array in another
+        # order than a 1-D array, so the returns would differ in the last bits.
+        self._team_terms = team
+        for term, value in team.items():
             events[RETURN_PREFIX + term] = value
 
     @property
