@@ -23,6 +23,7 @@ learner_config:
   value_norm: true
   advantage_norm: true
   agent_id: true
+  critic_obs: true
   log_std_init: 0.0
 run:
   steps: 400000
