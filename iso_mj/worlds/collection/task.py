@@ -352,7 +352,9 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
         headings = self.headings.tolist()
         grips = self.grip.tolist()
         near = nearest.tolist()
-        terms = {term: values.tolist() for term, values in self._terms.items()}
+        keys = [f"reward/{term}" for term in self._terms]
+        # One robot's terms per tuple (zip over the terms' lists), not one dict lookup per term and robot.
+        term_rows = zip(*(values.tolist() for values in self._terms.values()))
         shared = {
             "resource_positions": self.resource_positions,
             "delivered": self.delivered.copy(),
@@ -361,15 +363,17 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
         }
         return [
             {
-                "position": self.positions[i],
-                "velocity": self.velocities[i],
-                "heading": headings[i],
-                "grip": grips[i],
-                "nearest_distance": near[i],
-                **{f"reward/{term}": values[i] for term, values in terms.items()},
+                "position": position,
+                "velocity": velocity,
+                "heading": heading,
+                "grip": grip,
+                "nearest_distance": near_i,
+                **dict(zip(keys, row)),
                 **shared,
             }
-            for i in range(self._n)
+            for position, velocity, heading, grip, near_i, row in zip(
+                self.positions, self.velocities, headings, grips, near, term_rows
+            )
         ]
 
     def _label_intents(self) -> np.ndarray:

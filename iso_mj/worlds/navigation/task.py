@@ -219,19 +219,13 @@ class NavigationEnv(NamedRewards, MujocoParallelEnv[NavigationConfig]):
         return self._obs
 
     def _infos(self) -> list[dict[str, Any]]:
-        nearest = self._nearest.tolist()
-        reached, collisions = self.reached.tolist(), self._new_contacts.tolist()
-        positions, velocities, goals = self.positions, self.velocities, self.goals
+        # Rows by iterating (zip) rather than indexing [i] per key and robot.
         return [
-            {
-                "position": positions[i],
-                "velocity": velocities[i],
-                "goal": goals[i],
-                "nearest_distance": nearest[i],
-                "reached": reached[i],
-                "collisions": collisions[i],
-            }
-            for i in range(self._n)
+            {"position": p, "velocity": v, "goal": g, "nearest_distance": d, "reached": r, "collisions": c}
+            for p, v, g, d, r, c in zip(
+                self.positions, self.velocities, self.goals, self._nearest.tolist(), self.reached.tolist(),
+                self._new_contacts.tolist(),
+            )
         ]
 
     def _label_intents(self) -> np.ndarray:
