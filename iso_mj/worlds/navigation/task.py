@@ -170,8 +170,9 @@ class NavigationEnv(NamedRewards, MujocoParallelEnv[NavigationConfig]):
     # ------------------------------------------------------------------ step hooks
 
     def _actions_to_ctrl(self, actions: np.ndarray, live: np.ndarray) -> np.ndarray:
-        commands = self._commands[actions.astype(np.int64)]
-        commands[~live] = 0.0  # out of play: hold still
+        commands = self._commands[actions.astype(np.int64, copy=False)]  # a fresh array (fancy index)
+        if len(self.agents) < self._n:  # skipped on the common all-in-play step
+            commands[~live] = 0.0  # out of play: hold still
         return self.physics.set_velocity_commands(self._ctrl, commands)
 
     def _after_physics(self) -> StepOutcome:
