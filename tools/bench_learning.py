@@ -243,10 +243,19 @@ def interval(values: list[float]) -> list[float] | None:
 
 
 def read_run(folder: Path, window: int) -> dict | None:
-    if not (folder / "summary.json").is_file():
+    """A run's figures; a run stopped before its budget (no summary.json) is read from its
+    last evaluation and marked ``"finished": False``."""
+    metrics = folder / "metrics.jsonl"
+    if not metrics.is_file() or not metrics.read_text().strip():
         return None
-    summary = json.loads((folder / "summary.json").read_text())
-    evals = [json.loads(x) for x in (folder / "metrics.jsonl").read_text().splitlines()]
+    evals = [json.loads(x) for x in metrics.read_text().splitlines()]
+    finished = (folder / "summary.json").is_file()
+    if finished:
+        summary = json.loads((folder / "summary.json").read_text())
+    else:
+        last = evals[-1]
+        summary = {k: last.get(k) for k in ("tsr", "acr", "tsr_sampled", "acr_sampled", "env_steps", "updates")}
+        summary["env_steps_per_s"] = float("nan")
     eps = json.loads((folder / "train_episodes.json").read_text()) if (folder / "train_episodes.json").is_file() else {}
     episodes = eps.get("episodes", [])
     train_curve = []
@@ -262,6 +271,7 @@ def read_run(folder: Path, window: int) -> dict | None:
         "final_train_tsr": train_curve[-1] if train_curve else None,
         "steps_to_threshold": hit, "steps_to_threshold_sampled": hit_sampled, "steps_to_threshold_train": hit_train,
         "env_steps": summary["env_steps"], "env_steps_per_s": summary["env_steps_per_s"], "updates": summary["updates"],
+        "finished": finished,
         "wall_s": eps.get("wall_s"),
         "curve": [{"env_steps": e["env_steps"], "tsr": e["tsr"], "acr": e["acr"], "train_tsr": t,
                    "tsr_sampled": e.get("tsr_sampled"), "acr_sampled": e.get("acr_sampled"),
