@@ -48,9 +48,9 @@ def main() -> int:
                 xs = [c["env_steps"] for c in r["curve"]]
                 color = COLORS.get(algo)
                 label = f"{algo} ({len(runs)} seed{'s' if len(runs) > 1 else ''})" if i == 0 else None
-                top.plot(xs, [c["tsr"] for c in r["curve"]], color=color, lw=1.3, label=label)
+                top.plot(xs, [c["tsr"] for c in r["curve"]], color=color, lw=1.3, marker="o", ms=3, label=label)
                 top.plot(xs, [c.get("tsr_sampled") for c in r["curve"]], color=color, lw=1.0, ls="--", alpha=0.7)
-                bottom.plot(xs, [c["acr"] for c in r["curve"]], color=color, lw=1.3, label=label)
+                bottom.plot(xs, [c["acr"] for c in r["curve"]], color=color, lw=1.3, marker="o", ms=3, label=label)
         top.axhline(bench.get("threshold", 0.9), color="r", ls=":", lw=1)
         if bench.get("random"):
             bottom.axhline(bench["random"]["acr"], color="k", ls="--", lw=1, label="random")

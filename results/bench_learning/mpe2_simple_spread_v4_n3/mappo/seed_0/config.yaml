@@ -23,13 +23,14 @@ learner_config:
   value_norm: true
   advantage_norm: true
   agent_id: true
+  critic_obs: true
   log_std_init: 0.0
 run:
-  steps: 150000
+  steps: 300000
   seed: 0
   num_envs: 8
   threads: 1
-  eval_every: 25000
+  eval_every: 50000
   eval_episodes: 20
   torch_threads: 1
   max_episode_steps: null
