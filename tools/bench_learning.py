@@ -246,9 +246,10 @@ def read_run(folder: Path, window: int) -> dict | None:
     """A run's figures; a run stopped before its budget (no summary.json) is read from its
     last evaluation and marked ``"finished": False``."""
     metrics = folder / "metrics.jsonl"
-    if not metrics.is_file() or not metrics.read_text().strip():
+    lines = metrics.read_text().splitlines() if metrics.is_file() else []
+    if not lines:
         return None
-    evals = [json.loads(x) for x in metrics.read_text().splitlines()]
+    evals = [json.loads(x) for x in lines]
     finished = (folder / "summary.json").is_file()
     if finished:
         summary = json.loads((folder / "summary.json").read_text())
@@ -359,7 +360,7 @@ def main() -> int:
     ap.add_argument("--set", action="append", default=[], help="learner key=value or env.key=value (YAML value)")
     ap.add_argument("--discrete-actions", type=int, default=0, metavar="K",
                     help="run every learner through DiscretiseActions(K) (Box worlds; 0 = the world's own actions)")
-    ap.add_argument("--aggregate-only", action="store_true", help="only re-read finished runs and redraw")
+    ap.add_argument("--aggregate-only", action="store_true", help="only re-read the runs (finished or stopped) and redraw")
     ap.add_argument("--cost", action="store_true", help="only time act / observe / update (no training)")
     ap.add_argument("--child", help=argparse.SUPPRESS)  # "algo:seed": run one, in this process
     args = ap.parse_args()

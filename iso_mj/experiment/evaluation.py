@@ -8,7 +8,7 @@ from typing import Any, Callable
 import numpy as np
 
 from iso_mj.envs.base import MujocoParallelEnv
-from iso_mj.worlds.rewards import RETURN_PREFIX
+from iso_mj.worlds.rewards import split_episode_stats
 from iso_mj.worlds.scripted import Policy
 from iso_mj.experiment.metrics import average_cumulative_reward, task_success_rate
 from iso_mj.rollout import BatchPolicy, Subscriber, seed_episode
@@ -94,11 +94,11 @@ def run_episodes(
         summary.successes.append(stats.pop("success", rec["success"]))
         stats.pop("failure", None)
         summary.lengths.append(rec["length"])
-        for key, value in stats.items():
-            if key.startswith(RETURN_PREFIX):  # reward by term (iso_mj.worlds.rewards), not an event
-                summary.return_terms.setdefault(key.removeprefix(RETURN_PREFIX), []).append(value)
-            else:
-                summary.events.setdefault(key, []).append(value)
+        terms, events = split_episode_stats(stats)  # reward by term (iso_mj.worlds.rewards), not an event
+        for key, value in terms.items():
+            summary.return_terms.setdefault(key, []).append(value)
+        for key, value in events.items():
+            summary.events.setdefault(key, []).append(value)
     summary.env_steps = rollout.stats.steps
     summary.seconds = rollout.stats.env_seconds / rollout.T
     return summary

@@ -58,7 +58,7 @@ from iso_mj.experiment.run_folder import RunFolder
 from iso_mj.experiment.spec import env_spec
 from iso_mj.learners.base import Learner, NonFiniteLossError, Transition, learner_config, make_learner
 from iso_mj.rollout import IntentScore, Layout, LearnerPolicy, Rollout, WorldSeeds, run_episodes
-from iso_mj.worlds.rewards import RETURN_PREFIX
+from iso_mj.worlds.rewards import split_episode_stats
 
 # Callback, RichProgress, RunConfig and env_spec live in loggers.py, run_config.py and spec.py;
 # re-exported for callers.
@@ -219,9 +219,8 @@ class Runner:
                                   rollout=self.eval_rollout, subscribers=[score])
         terms: dict[str, list[float]] = {}  # each reward term's team return: what the policy earns by name
         for r in records:
-            for key, value in r["stats"].items():
-                if key.startswith(RETURN_PREFIX):
-                    terms.setdefault(f"return/{key.removeprefix(RETURN_PREFIX)}", []).append(value)
+            for key, value in split_episode_stats(r["stats"])[0].items():
+                terms.setdefault(f"return/{key}", []).append(value)
         return {"tsr": task_success_rate([r["success"] for r in records]),
                 "acr": average_cumulative_reward([r["return"] for r in records]),
                 "intent_accuracy": score.accuracy.value,

@@ -17,8 +17,8 @@ learner needs nothing from ``act`` but the unclipped Box samples.
 
 Values.  MAPPO: V(s, o_i, id_i) on the env state (Transition.state), agent i's own
 observation and its one-hot id: the agent-specific global state of Yu et al. (2022,
-Sec. 5.2; ``critic_obs=False`` drops o_i).  Rewards are per agent, so is the value.  IPPO (``ippo.py``): V(o_i, id_i), the same
-learner otherwise.  The value net predicts normalised returns (``ValueNorm``).
+Sec. 5.2; ``critic_obs=False`` drops o_i).  Rewards are per agent, so is the value.
+IPPO (``ippo.py``): V(o_i, id_i), the same learner otherwise.  The value net predicts normalised returns (``ValueNorm``).
 
 GAE (Schulman et al. 2016), per agent slot, with lambda = 0.95:
 

@@ -13,11 +13,19 @@ Viz logs `reward/<term>` from `env.reward_terms`, so what it shows is what the w
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import ClassVar, Mapping
 
 import numpy as np
 
 RETURN_PREFIX = "return_"  # episode_stats keys of the terms' returns
+
+
+def split_episode_stats(stats: Mapping[str, float]) -> tuple[dict[str, float], dict[str, float]]:
+    """(each reward term's return by term name, the world's event counters) of one
+    episode's stats: the ``return_<term>`` keys apart from everything else."""
+    terms = {k.removeprefix(RETURN_PREFIX): v for k, v in stats.items() if k.startswith(RETURN_PREFIX)}
+    events = {k: v for k, v in stats.items() if not k.startswith(RETURN_PREFIX)}
+    return terms, events
 
 
 class NamedRewards:
