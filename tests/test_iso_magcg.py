@@ -88,26 +88,32 @@ def test_actor_and_value_read_the_intentions():
     learner, envs = filled()
     N, I = learner.spec.n_agents, learner.I
     assert learner.actor[0].in_features == learner.spec.obs_dim + N + I + N * I
-    assert learner.critic[0].in_features == learner.spec.state_dim + N + N * I + N
+    assert learner.critic[0].in_features == learner.spec.state_dim + N + N * I + N + learner.spec.obs_dim
     no_gain, _ = filled(gain=False)
     assert no_gain.gain is None and no_gain.actor[0].in_features == learner.spec.obs_dim + N
+    old_value, _ = filled(critic_obs=False)  # a checkpoint from before o_i joined the value
+    assert old_value.critic[0].in_features == learner.spec.state_dim + N + N * I + N
 
 
 def test_value_masking_never_hides_a_robot_from_its_own_value():
     learner, _ = filled(agea_mask_prob=0.9)
     N, S, I = learner.spec.n_agents, learner.spec.state_dim, learner.I
-    state, p = torch.randn(64, S), torch.softmax(torch.randn(64, N, I), -1)
-    x = learner._value_in(state, p, torch.ones(64, N, dtype=torch.bool)).reshape(-1, S + N + N * I + N)
+    d = learner.spec.obs_dim
+    state, p, obs = torch.randn(64, S), torch.softmax(torch.randn(64, N, I), -1), torch.randn(64, N, d)
+    x = learner._value_in(state, obs, p, torch.ones(64, N, dtype=torch.bool)).reshape(-1, S + N + N * I + N + d)
     seen = {}
     learner.critic = lambda z: seen.setdefault("x", z)  # capture what the value net is given
     learner._critic_forward(x)
     z = seen["x"]
     me = x[:, S:S + N].argmax(-1)
-    presence = z[:, S + N + N * I:]
+    presence = z[:, S + N + N * I:S + N + N * I + N]
     assert bool((presence[torch.arange(len(z)), me] == 1).all())  # own presence always kept
     assert float(presence.mean()) < 0.6  # others were masked at about the asked rate
     pz = z[:, S + N:S + N + N * I].reshape(-1, N, I)
     assert bool(((pz.sum(-1) == 0) == (presence == 0)).all())  # a masked robot loses its p too
+    own = x.reshape(64, N, -1)[..., S + N + N * I + N:]
+    assert torch.equal(z[:, S + N + N * I + N:], own.reshape(-1, d))  # the robot's own o_i is never masked
+    assert torch.equal(own, obs)
 
 
 def test_without_agea_the_weights_are_uniform(tmp_path):
@@ -143,3 +149,26 @@ def test_resume_after_a_kill_continues_the_same_curve(tmp_path):
     curve = lambda p: (p / "metrics.jsonl").read_text().splitlines()  # noqa: E731
     assert curve(tmp_path / "a") == curve(tmp_path / "b")
     assert (resumed["tsr"], resumed["acr"], resumed["updates"]) == (full["tsr"], full["acr"], full["updates"])
+
+
+def test_stored_intentions_match_gain_on_the_stored_rollout(monkeypatch, tmp_path):
+    """The update reads p_t as the robots acted and p_{t+1} from the next stored step; both
+    must equal GAIN rerun on the rollout's observations and carries (the old second pass)."""
+    seen = []
+    original = ISOMAGCG._ppo
+
+    def checked(self, data):
+        t = {k: torch.as_tensor(v) for k, v in data.items()}
+        with torch.no_grad():
+            self._prepare_rollout(t)
+            p, _, hidden = self._intents(t["obs"], t["carry"], t["masks"])
+            next_p, _, _ = self._intents(t["next_obs"], hidden, t["next_masks"])
+        ended = ~torch.as_tensor(np.isclose(data["state"][1:], data["next_state"][:-1]).all(-1))
+        seen.append((float((t["p"] - p).abs().max()), float((t["next_p"] - next_p).abs().max()), int(ended.sum())))
+        return original(self, data)
+
+    monkeypatch.setattr(ISOMAGCG, "_ppo", checked)
+    run(tmp_path, steps=96)
+    assert len(seen) == 3
+    assert all(dp < 1e-5 and dn < 1e-5 for dp, dn, _ in seen), seen
+    assert sum(e for _, _, e in seen) > 0  # episodes ended inside a rollout: both paths of next_p ran

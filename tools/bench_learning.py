@@ -150,9 +150,14 @@ def run_one(args, algo: str, seed: int, folder: Path) -> None:
         return world_env(args, st)
 
     rec = Recorder()
+    # --resume: continue a run's checkpoint up to --steps (the runner checks it is the same run)
+    resume = args.resume and (folder / "checkpoint.pt").is_file()
+    episodes_path = folder / "train_episodes.json"
+    if resume and episodes_path.is_file():
+        rec.episodes = json.loads(episodes_path.read_text())["episodes"]
     t0 = time.time()
     summary = train(factory, algo, {**st["run"], "seed": seed}, st["learners"][algo], out=folder,
-                    callbacks=[rec], meta={"world": args.world, "n_agents": args.n}, force=True)
+                    callbacks=[rec], meta={"world": args.world, "n_agents": args.n}, resume=resume, force=not resume)
     (folder / "train_episodes.json").write_text(json.dumps({"wall_s": time.time() - t0, "episodes": rec.episodes,
                                                             "columns": ["env_steps", "return", "success"]}))
 
@@ -360,6 +365,8 @@ def main() -> int:
     ap.add_argument("--set", action="append", default=[], help="learner key=value or env.key=value (YAML value)")
     ap.add_argument("--discrete-actions", type=int, default=0, metavar="K",
                     help="run every learner through DiscretiseActions(K) (Box worlds; 0 = the world's own actions)")
+    ap.add_argument("--resume", action="store_true",
+                    help="continue each run from its checkpoint up to --steps (a stopped or shorter run)")
     ap.add_argument("--aggregate-only", action="store_true", help="only re-read the runs (finished or stopped) and redraw")
     ap.add_argument("--cost", action="store_true", help="only time act / observe / update (no training)")
     ap.add_argument("--child", help=argparse.SUPPRESS)  # "algo:seed": run one, in this process

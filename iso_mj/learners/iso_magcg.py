@@ -13,17 +13,22 @@ intention distribution p_i. Acting: p = GAIN(o_t, h_t) for all robots in one cal
 
 Lower level: the intention-conditioned actor-critic (3.3.2)
 -----------------------------------------------------------
-    pi(a | o_i, id_i, p_i, p_1..p_N)             one actor shared by all robots
-    V_i(s, id_i, p_1 m_1..p_N m_N, m_1..m_N)     one centralised value, per robot
+    pi(a | o_i, id_i, p_i, p_1..p_N)                  one actor shared by all robots
+    V_i(s, id_i, p_1 m_1..p_N m_N, m_1..m_N, o_i)     one centralised value, per robot
 
-m_j is robot j's presence flag (0 out of play: its p inputs are zero). Both nets are the
-paper's Table 5 [256, 128, 64] ReLU MLPs; the learning rates are Table 5's (actor 3e-4,
-critic 1e-3, GAIN 5e-4).
+m_j is robot j's presence flag (0 out of play: its p inputs are zero). o_i is MAPPO's
+agent-specific state (``critic_obs``, on by default; runs from before 2026-12-16 load
+without it): on navigation a value that had to find robot i's own goal and distance in
+the joint state through its id alone explained < 0.25 of the return variance (MAPPO's
+docstring), and this value read the same flat input. Both nets are the paper's Table 5
+[256, 128, 64] ReLU MLPs; the learning rates are Table 5's (actor 3e-4, critic 1e-3,
+GAIN 5e-4).
 
 Co-evolution (3.3.3): L_total = alpha1 L_intent + alpha2 L_V
 -------------------------------------------------------------
-The PPO epochs use p as it was when the robots acted (detached: the ratio pi/pi_old needs
-the inputs that acted). After them, GAIN takes ``gain_epochs`` steps on minibatches of
+The PPO epochs use p as it was when the robots acted (stored by ``observe``, detached: the
+ratio pi/pi_old needs the inputs that acted; p_{t+1} for the bootstrap is the next stored
+p, so GAIN runs again only on episode ends). After them, GAIN takes ``gain_epochs`` steps on minibatches of
 ``gain_batch`` team-steps (Table 5's batch 256):
 
     L_intent = CE(y_i, p_i) + lambda KL(p_i || p_bar)      on the env's labels (-1: KL only)
@@ -54,7 +59,7 @@ mu/2 ||pi_i - pi_hat_i||^2 is taken as the divergence mu/2 KL(pi_i || pi_hat_i) 
 paper leaves the distance open) and added to the actor's loss. Every update logs
 ``agea/weight/agent_i``, ``agea/weight_min``, ``agea/weight_max``, ``agea/contribution/agent_i``,
 ``agea/effective_robots`` (1 / sum_i w_i^2: n for uniform weights, 1 when one robot takes all)
-and the potential ``agea/phi`` = sum_i w_i V_i - mu/2 sum_i KL_i (3.4.3).
+and the potential ``agea/phi`` = sum_i w_i V_i - mu/2 sum_i KL_i (3.4.3), on ``gain_batch`` team-steps.
 
 Choices the paper leaves open, ours: the PPO core and its defaults (``mappo.py``); one
 step-deep GRU training; the KL as the proximal distance; the masking probability; GAIN
@@ -73,7 +78,7 @@ from torch import Tensor
 
 from iso_mj.learners.agea import PolicyEstimate, agea_weights, coalition_values, contributions
 from iso_mj.learners.base import ActOutput, EnvSpec, NonFiniteLossError, Transition, register
-from iso_mj.learners.mappo import MAPPO, MAPPOConfig, RolloutBuffer
+from iso_mj.learners.mappo import MAPPO, MAPPOConfig, RolloutBuffer, same_world
 from iso_mj.learners.gain_settings import ISOSettings
 from iso_mj.models.gain import GAIN
 from iso_mj.models.nets import forward_fast
@@ -116,14 +121,16 @@ class ISOMAGCG(MAPPO):
                 self.gain = GAIN(cfg.gain_config(obs_dim=d, n_intents=self.I))
             self.gain_opt = torch.optim.Adam(self.gain.parameters(), lr=cfg.lr_intent, eps=cfg.adam_eps)
         self.pi_hat = PolicyEstimate(self.actor, cfg.agea_beta)
+        self._hat_out: Tensor | None = None  # pi_hat's outputs on this update's rows (_before_epochs)
         self._np_rng = np.random.default_rng(seed + 2)  # GAIN/AGEA minibatches and value masking: own stream
         self._weights = torch.full((N,), 1.0 / N)
         self._contributions: Tensor | None = None  # c_i behind the weights of this update (logged)
         H = cfg.gain_hidden if cfg.gain else 0
         extra = {"labels": ((N,), np.int64)}
-        if cfg.gain:
-            extra.update(carry=((N, H), np.float32))
+        if cfg.gain:  # the carry that acted, and GAIN's p as it acted (so the update needs no second pass)
+            extra.update(carry=((N, H), np.float32), probs=((N, self.I), np.float32))
         self.buffer = RolloutBuffer(cfg.rollout_length, spec, extra)
+        self._acted: tuple[np.ndarray, np.ndarray | None, np.ndarray] | None = None  # (obs, carry, probs) of the last explore act
 
     # ------------------------------------------------------------------ inputs
 
@@ -132,7 +139,7 @@ class ISOMAGCG(MAPPO):
 
     def _critic_dim(self) -> int:
         N = self.spec.n_agents
-        return self.spec.state_dim + N + N * self.I + N
+        return self.spec.state_dim + N + N * self.I + N + self.spec.obs_dim * self.config.critic_obs
 
     def _intent_actor_in(self, obs: Tensor, p: Tensor) -> Tensor:
         """(..., N, d), (..., N, I) -> [o_i, id_i, p_i, p_1..p_N] per robot."""
@@ -143,19 +150,24 @@ class ISOMAGCG(MAPPO):
         flat = p.reshape(*p.shape[:-2], 1, N * self.I).expand(*p.shape[:-2], N, N * self.I)
         return torch.cat([x, p, flat], -1)
 
-    def _value_in(self, state: Tensor, p: Tensor, present: Tensor) -> Tensor:
-        """(M, S), (M, N, I), (M, N) bool -> (M, N, F): V_i's input [s, id_i, p_j m_j, m_j]."""
-        N = self.spec.n_agents
+    def _value_in(self, state: Tensor, obs: Tensor, p: Tensor, present: Tensor) -> Tensor:
+        """(M, S), (M, N, d), (M, N, I), (M, N) bool -> (M, N, F): V_i's input
+        [s, id_i, p_j m_j, m_j, o_i] (o_i only with ``critic_obs``)."""
+        N, S = self.spec.n_agents, state.shape[-1]
         m = present.to(state.dtype)
         pm = (p * m[..., None]).reshape(*p.shape[:-2], N * self.I)
-        row = torch.cat([state, pm, m], -1)  # the same for every robot, then its id
+        row = torch.cat([state, pm, m], -1)  # the same for every robot, then its id and observation
         row = row.unsqueeze(-2).expand(*row.shape[:-1], N, row.shape[-1])
         eye = torch.eye(N).expand(*row.shape[:-2], N, N)
-        return torch.cat([row[..., : state.shape[-1]], eye, row[..., state.shape[-1]:]], -1)
+        own = [obs] if self.config.critic_obs else []
+        return torch.cat([row[..., :S], eye, row[..., S:], *own], -1)
 
-    def _value_fn(self, state: Tensor, p: Tensor, present: Tensor) -> Tensor:
-        """V_j for every robot j, (M, N): the signature ``agea.coalition_values`` expects."""
-        return self.critic(self._value_in(state, p, present)).squeeze(-1)
+    def _value_fn(self, state: Tensor, slots: Tensor, present: Tensor) -> Tensor:
+        """V_j for every robot j, (M, N), from per-robot slots [p_j, o_j]: the signature
+        ``agea.coalition_values`` expects. Masking robot i's slot zeroes p_i and o_i; o_i
+        only enters V_i, which V(N \\ i) leaves out, so every V_j it sums sees its own o_j."""
+        p, obs = slots[..., : self.I], slots[..., self.I:]
+        return self.critic(self._value_in(state, obs, p, present)).squeeze(-1)
 
     # ------------------------------------------------------------------ acting
 
@@ -164,7 +176,7 @@ class ISOMAGCG(MAPPO):
             return None
         return np.zeros((batch, self.spec.n_agents, self.config.gain_hidden), np.float32)
 
-    @torch.no_grad()
+    @torch.inference_mode()  # act outputs leave as numpy: no autograd bookkeeping at all
     def act(self, obs: np.ndarray, masks: np.ndarray, explore: bool, carry: np.ndarray | None = None) -> ActOutput:
         o = torch.as_tensor(obs, dtype=torch.float32)
         if self.gain is None:
@@ -174,15 +186,31 @@ class ISOMAGCG(MAPPO):
         g = self.gain.forward_step(o, h, m)
         p = g.probs * m[..., None]
         out = forward_fast(self.actor, self._intent_actor_in(o, p))
-        return self._sample(out, explore, g.hidden.numpy(), g.probs.numpy())
+        probs = g.probs.numpy()
+        if explore:
+            self._acted = (obs, carry, probs)
+        return self._sample(out, explore, g.hidden.numpy(), probs)
 
     def _observe_extra(self, batch: Transition) -> dict[str, np.ndarray]:
         rows = {"labels": batch.labels}
         if self.gain is not None:
             B = len(batch.obs)
-            rows["carry"] = batch.carry if batch.carry is not None else \
+            carry = batch.carry if batch.carry is not None else \
                 np.zeros((B, self.spec.n_agents, self.config.gain_hidden), np.float32)
+            rows["carry"], rows["probs"] = carry, self._acted_probs(batch.obs, carry, batch.masks)
         return rows
+
+    def _acted_probs(self, obs: np.ndarray, carry: np.ndarray, masks: np.ndarray) -> np.ndarray:
+        """GAIN's (B, N, I) distributions of the act that produced this transition, else computed
+        now (a caller that fed ``observe`` without our ``act``)."""
+        acted, self._acted = self._acted, None
+        if acted is not None and acted[2].shape[:2] == obs.shape[:2] and np.array_equal(acted[0], obs) \
+                and acted[1] is not None and np.array_equal(acted[1], carry):
+            return acted[2]
+        with torch.no_grad():
+            g = self.gain.forward_step(torch.as_tensor(obs, dtype=torch.float32), torch.as_tensor(carry),
+                                       torch.as_tensor(masks, dtype=torch.bool))
+        return g.probs.numpy()
 
     # ------------------------------------------------------------------ the PPO hooks
 
@@ -199,18 +227,33 @@ class ISOMAGCG(MAPPO):
         N = self.spec.n_agents
         if self.gain is None:
             t["p"] = t["next_p"] = t["obs"].new_zeros(*t["obs"].shape[:-1], 0)
-        else:  # the same GAIN that acted (it has not stepped since): p_t, and p_{t+1} from the hidden after t
-            t["p"], _, hidden = self._intents(t["obs"], t["carry"], t["masks"])
-            t["next_p"], _, _ = self._intents(t["next_obs"], hidden, t["next_masks"])
+        else:  # p_t as the robots acted on it, and p_{t+1} for the value's bootstrap
+            t["p"] = t["probs"] * t["masks"][..., None]
+            t["next_p"] = self._next_intents(t)
         self._weights = self._agea_weights(t) if self.config.agea else torch.full((N,), 1.0 / N)
+
+    def _next_intents(self, t: dict[str, Tensor]) -> Tensor:
+        """p_{t+1} (T, B, N, I): the stored p of step t+1 where the world went on from step t
+        with the same robots in play (it acted on next_obs with the hidden after t); GAIN
+        (which has not stepped since the rollout began) on the other rows: episode ends and
+        the rollout's last step."""
+        same = torch.as_tensor(same_world(t["state"].numpy(), t["next_state"].numpy(), t["truncated"].numpy()))
+        same[:-1] &= (t["masks"][1:] == t["next_masks"][:-1]).all(-1)
+        next_p = torch.zeros_like(t["p"])
+        next_p[:-1] = torch.where(same[:-1, :, None, None], t["p"][1:], next_p[:-1])
+        ti, bi = (~same).nonzero(as_tuple=True)
+        if len(ti):
+            _, _, hidden = self._intents(t["obs"][ti, bi], t["carry"][ti, bi], t["masks"][ti, bi])
+            next_p[ti, bi], _, _ = self._intents(t["next_obs"][ti, bi], hidden, t["next_masks"][ti, bi])
+        return next_p
 
     def _actor_features(self, t: dict[str, Tensor]) -> Tensor:
         return self._intent_actor_in(t["obs"], t["p"])
 
     def _critic_features(self, t: dict[str, Tensor], next_step: bool = False) -> Tensor:
         if next_step:
-            return self._value_in(t["next_state"], t["next_p"], t["next_masks"])
-        return self._value_in(t["state"], t["p"], t["masks"])
+            return self._value_in(t["next_state"], t["next_obs"], t["next_p"], t["next_masks"])
+        return self._value_in(t["state"], t["obs"], t["p"], t["masks"])
 
     def _critic_forward(self, x: Tensor) -> Tensor:
         """Random masking of the other robots (module docstring), then the value net."""
@@ -224,7 +267,7 @@ class ISOMAGCG(MAPPO):
         x = x.clone()
         if I:
             x[:, S + N:S + N + N * I] *= keep.repeat_interleave(I, dim=1)
-        x[:, S + N + N * I:] *= keep
+        x[:, S + N + N * I:S + N + N * I + N] *= keep  # presence; o_i after it is the robot's own
         return self.critic(x)
 
     def _pg_weights(self, t: dict[str, Tensor]) -> Tensor | None:
@@ -232,16 +275,19 @@ class ISOMAGCG(MAPPO):
             return None
         return (self.spec.n_agents * self._weights).expand_as(t["masks"].to(torch.float32))
 
-    def _actor_penalty(self, x_actor: Tensor, dist) -> Tensor | float:
-        mu = self.config.agea_mu
-        if mu <= 0:
-            return 0.0
-        return 0.5 * mu * self._kl_to_hat(x_actor, dist).mean()
+    def _before_epochs(self, x_actor: Tensor) -> None:
+        self._hat_out = None  # pi_hat moves only after the epochs: its outputs are computed once
+        if self.config.agea_mu > 0:
+            with torch.no_grad():
+                self._hat_out = self.pi_hat(x_actor)
 
-    def _kl_to_hat(self, x_actor: Tensor, dist) -> Tensor:
-        """KL(pi || pi_hat) per row (pi_hat the EMA actor; the same log-std for Box)."""
-        with torch.no_grad():
-            hat_out = self.pi_hat(x_actor)
+    def _actor_penalty(self, mb: Tensor, dist) -> Tensor | float:
+        if self._hat_out is None:
+            return 0.0
+        return 0.5 * self.config.agea_mu * self._kl_to_hat(dist, self._hat_out[mb]).mean()
+
+    def _kl_to_hat(self, dist, hat_out: Tensor) -> Tensor:
+        """KL(pi || pi_hat) per row, pi_hat given by its outputs (the same log-std for Box)."""
         if self.spec.discrete:
             return torch.distributions.kl_divergence(dist, torch.distributions.Categorical(logits=hat_out))
         hat = torch.distributions.Normal(hat_out, dist.scale.detach())
@@ -262,9 +308,9 @@ class ISOMAGCG(MAPPO):
             return torch.full((N,), 1.0 / N)
         M = t["masks"].shape[0] * t["masks"].shape[1]  # team-steps (explicit: p may have |I| = 0)
         state = t["state"].reshape(M, S)[idx]
-        p = t["p"].reshape(M, N, self.I)[idx]
+        slots = torch.cat([t["p"].reshape(M, N, self.I), t["obs"].reshape(M, N, -1)], -1)[idx]
         present = t["masks"].reshape(-1, N)[idx]
-        v_full, v_without = coalition_values(self._value_fn, state, p, present)
+        v_full, v_without = coalition_values(self._value_fn, state, slots, present)
         c = contributions(v_full, v_without, present, self.config.agea_eps)
         self._contributions = c
         return agea_weights(c, self.config.agea_tau, present.any(0))
@@ -283,14 +329,15 @@ class ISOMAGCG(MAPPO):
         if cfg.agea and self._contributions is not None:
             for i in range(N):
                 out[f"agea/contribution/agent_{i}"] = float(self._contributions[i])
-        with torch.no_grad():  # the potential Phi = sum_i w_i V_i - mu/2 sum_i KL_i on the rollout
-            x_a = self._actor_features(t)
-            dist = self._dist(x_a)
-            kl = self._kl_to_hat(x_a, dist)  # (T, B, N)
-            m = t["masks"].to(torch.float32)
-            v = self.value_norm.denormalize(self.critic(self._critic_features(t)).squeeze(-1))
-            per_v = (v * m).sum((0, 1)) / m.sum((0, 1)).clamp_min(1)
-            per_kl = (kl * m).sum((0, 1)) / m.sum((0, 1)).clamp_min(1)
+        with torch.no_grad():  # the potential Phi = sum_i w_i V_i - mu/2 sum_i KL_i, on gain_batch team-steps
+            idx = self._team_sample(t)
+            rows = lambda x: x.reshape(-1, N, x.shape[-1])[idx]  # noqa: E731
+            x_a = rows(self._actor_features(t))
+            kl = self._kl_to_hat(self._dist(x_a), self.pi_hat(x_a))  # (k, N)
+            m = t["masks"].reshape(-1, N)[idx].to(torch.float32)
+            v = self.value_norm.denormalize(self.critic(rows(self._critic_features(t))).squeeze(-1))
+            per_v = (v * m).sum(0) / m.sum(0).clamp_min(1)
+            per_kl = (kl * m).sum(0) / m.sum(0).clamp_min(1)
             out["agea/phi"] = float((w * per_v).sum() - 0.5 * cfg.agea_mu * per_kl.sum())
             out["agea/kl_to_pi_hat"] = float(per_kl.mean())
         self.pi_hat.update(self.actor)
@@ -317,7 +364,7 @@ class ISOMAGCG(MAPPO):
             loss = cfg.alpha1 * l_intent
             l_v = torch.zeros(())
             if cfg.iso and cfg.alpha2 > 0:  # co-evolution: the value error reaches GAIN through p
-                v = self._value_fn(state[idx], p, masks[idx])
+                v = self.critic(self._value_in(state[idx], obs[idx], p, masks[idx])).squeeze(-1)
                 m = masks[idx]
                 l_v = F.huber_loss(v[m], target[idx][m], delta=cfg.huber_delta)
                 loss = loss + cfg.alpha2 * l_v
@@ -361,5 +408,13 @@ class ISOMAGCG(MAPPO):
         super().load_state_dict(state)
         self._np_rng.bit_generator.state = state["np_rng"]
         self._weights = state["weights"].clone()
+        self._acted = None
         if self.gain is not None:
             self.gain_opt.load_state_dict(state["optimizers"]["gain"])
+            buf = state.get("buffer")
+            if buf is not None and buf["t"] and "probs" not in buf["data"]:  # a rollout saved before p was stored
+                d, k = self.buffer.data, self.buffer.t
+                with torch.no_grad():
+                    p, _, _ = self._intents(torch.as_tensor(d["obs"][:k]), torch.as_tensor(d["carry"][:k]),
+                                            torch.as_tensor(d["masks"][:k]))
+                d["probs"][:k] = p.numpy()

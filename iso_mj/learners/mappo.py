@@ -62,7 +62,7 @@ from iso_mj.learners.base import (
 )
 from iso_mj.models.nets import Activation, ValueNorm, forward_fast, ortho_mlp
 
-__all__ = ["MAPPO", "MAPPOConfig", "RolloutBuffer", "gae"]
+__all__ = ["MAPPO", "MAPPOConfig", "RolloutBuffer", "gae", "same_world"]
 
 
 class MAPPOConfig(LearnerConfig):
@@ -115,13 +115,20 @@ def gae(rewards: np.ndarray, values: np.ndarray, next_values: np.ndarray, bootst
     return adv, adv + values
 
 
+def same_world(state: np.ndarray, next_state: np.ndarray, truncated: np.ndarray) -> np.ndarray:
+    """(T, B) bool: world b's step t+1 starts where its step t ended (no reset, no truncation);
+    False on the rollout's last step."""
+    T = len(state)
+    same = np.zeros(truncated.shape, bool)
+    if T > 1:
+        same[:-1] = (state[1:] == next_state[:-1]).all(-1) & ~truncated[:-1]
+    return same
+
+
 def continuation(state: np.ndarray, next_state: np.ndarray, masks: np.ndarray, next_masks: np.ndarray,
                  truncated: np.ndarray) -> np.ndarray:
     """(T, B, N) bool: step t+1 of slot (b, i) continues the trajectory of step t."""
-    T = len(state)
-    same = np.zeros(truncated.shape, bool)  # (T, B)
-    if T > 1:
-        same[:-1] = (state[1:] == next_state[:-1]).all(-1) & ~truncated[:-1]
+    same = same_world(state, next_state, truncated)
     cont = next_masks & same[..., None]
     cont[:-1] &= masks[1:]
     return cont
@@ -275,7 +282,7 @@ class MAPPO(Learner):
             return torch.distributions.Categorical(logits=out)
         return torch.distributions.Normal(out, self.log_std.exp().expand_as(out))
 
-    @torch.no_grad()
+    @torch.inference_mode()  # act outputs leave as numpy: no autograd bookkeeping at all
     def act(self, obs: np.ndarray, masks: np.ndarray, explore: bool, carry: np.ndarray | None = None) -> ActOutput:
         out = forward_fast(self.actor, self._actor_in(torch.as_tensor(obs, dtype=torch.float32)))
         return self._sample(out, explore, carry)
@@ -356,8 +363,12 @@ class MAPPO(Learner):
         """Per agent-step weights (T, B, N) of the policy-gradient term, or None (all 1)."""
         return None
 
-    def _actor_penalty(self, x_actor: Tensor, dist) -> Tensor | float:
-        """An extra actor loss on a minibatch (its actor inputs and policy); 0 for MAPPO."""
+    def _before_epochs(self, x_actor: Tensor) -> None:
+        """Called once before the PPO epochs with the actor inputs of the agent-steps in play
+        (ISO-MAGCG evaluates its fixed pi_hat on them here, once, not in every epoch)."""
+
+    def _actor_penalty(self, mb: Tensor, dist) -> Tensor | float:
+        """An extra actor loss on a minibatch (its row indices and policy); 0 for MAPPO."""
         return 0.0
 
     def _after_ppo(self, t: dict[str, Tensor], returns: Tensor, out: dict[str, float]) -> None:
@@ -395,6 +406,7 @@ class MAPPO(Learner):
         _check("returns", ret_t.sum())  # before any optimiser step: the learner stays unchanged
         with torch.no_grad():
             logp_old = self._logp(self._dist(xa), acts)
+        self._before_epochs(xa)
         if cfg.advantage_norm and len(adv_t) > 1:
             adv_t = (adv_t - adv_t.mean()) / (adv_t.std() + 1e-8)
         pg_weights = self._pg_weights(t)
@@ -424,7 +436,7 @@ class MAPPO(Learner):
                 ratio = log_ratio.exp()
                 a = adv_t[mb]
                 l_actor = -torch.min(ratio * a, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * a).mean() \
-                    - cfg.entropy_coef * entropy.mean() + self._actor_penalty(xa[mb], dist)
+                    - cfg.entropy_coef * entropy.mean() + self._actor_penalty(mb, dist)
                 v = self._critic_forward(xc[mb]).squeeze(-1)
                 l_v = F.huber_loss(v, target[mb], reduction="none", delta=cfg.huber_delta)
                 if cfg.value_clip > 0:
