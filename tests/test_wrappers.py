@@ -7,7 +7,8 @@ import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from iso_mj import make_env
-from iso_mj.envs.wrappers import DiscretiseActions, ObservationNoise, direction_table
+from iso_mj.envs.wrappers import DiscretiseActions, ObservationNoise, TeamReward, direction_table
+from iso_mj.worlds.defense.heuristic import defense_heuristic
 
 
 def defense(n=8, **kw):
@@ -197,3 +198,21 @@ def test_bad_discrete_actions_raise_naming_agent_and_space(bad, culprit):
 def test_discretise_needs_a_two_dimensional_box():
     with pytest.raises(ValueError, match="Box"):
         DiscretiseActions(make_env("navigation", n_agents=2), 9)
+
+
+def test_team_reward_shares_the_mean_and_keeps_the_team_sum():
+    plain, shared = make_env("defense", n_agents=4), TeamReward(make_env("defense", n_agents=4))
+    plain.reset(seed=3)
+    shared.reset(seed=3)
+    differed = False
+    for _ in range(300):
+        acts = defense_heuristic(plain)  # it intercepts, so robots are paid differently
+        _, r_plain, term, trunc, _ = plain.step(acts)
+        _, r_shared, _, _, _ = shared.step(acts)
+        assert set(r_shared) == set(r_plain)
+        assert sum(r_shared.values()) == pytest.approx(sum(r_plain.values()))
+        assert len(set(r_shared.values())) == 1  # one value for every robot
+        differed |= len(set(r_plain.values())) > 1
+        if not plain.agents:
+            break
+    assert differed  # the world did pay robots differently, so the sharing was exercised

@@ -97,7 +97,7 @@ def settings(args) -> dict:
            "eval_episodes": args.eval_episodes}
     learners = {a: {**BENCH_LEARNER.get(a, {}), **over_l} for a in args.algos}
     return {"world": args.world, "n_agents": args.n, "env": env_cfg, "run": run, "learners": learners,
-            "discrete_actions": args.discrete_actions or None}
+            "discrete_actions": args.discrete_actions or None, "team_reward": args.team_reward}
 
 
 def world_env(args, st: dict):
@@ -114,6 +114,10 @@ def world_env(args, st: dict):
         from iso_mj.envs.wrappers import DiscretiseActions
 
         env = DiscretiseActions(env, args.discrete_actions)
+    if args.team_reward:  # every robot paid the team's mean reward (issue 17's credit audit)
+        from iso_mj.envs.wrappers import TeamReward
+
+        env = TeamReward(env)
     return env
 
 
@@ -365,13 +369,15 @@ def main() -> int:
     ap.add_argument("--set", action="append", default=[], help="learner key=value or env.key=value (YAML value)")
     ap.add_argument("--discrete-actions", type=int, default=0, metavar="K",
                     help="run every learner through DiscretiseActions(K) (Box worlds; 0 = the world's own actions)")
+    ap.add_argument("--team-reward", action="store_true",
+                    help="pay every robot the team's mean reward (envs.wrappers.TeamReward); runs go to <world>_n<n>_team")
     ap.add_argument("--resume", action="store_true",
                     help="continue each run from its checkpoint up to --steps (a stopped or shorter run)")
     ap.add_argument("--aggregate-only", action="store_true", help="only re-read the runs (finished or stopped) and redraw")
     ap.add_argument("--cost", action="store_true", help="only time act / observe / update (no training)")
     ap.add_argument("--child", help=argparse.SUPPRESS)  # "algo:seed": run one, in this process
     args = ap.parse_args()
-    base = Path(args.out) / f"{args.world.replace(':', '_')}_n{args.n}"
+    base = Path(args.out) / f"{args.world.replace(':', '_')}_n{args.n}{'_team' if args.team_reward else ''}"
 
     if args.child:
         algo, seed = args.child.split(":")

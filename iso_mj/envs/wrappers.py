@@ -15,7 +15,12 @@ centre + half_range * (cos, sin). For k = 9 (with the Box [-1, 1]^2):
 | direction | stay | E | NE | N | NW | W | SW | S | SE |
 | Box action | (0, 0) | (1, 0) | (.71, .71) | (0, 1) | (-.71, .71) | (-1, 0) | (-.71, -.71) | (0, -1) | (.71, -.71) |
 
-Both are PettingZoo `BaseParallelWrapper`s: `possible_agents`, `agents`, the spaces, `state()`,
+`TeamReward(env)`: every robot in a step's reward dict receives the team's mean reward of that
+step (BenchMARL's and EPyMARL's shared reward): the team's sum, and so the ACR, is unchanged,
+but a robot's own credit (defense's interception bonus to the robot that touched) is spread
+over the team. The issue-17 audit compares learning with and without it.
+
+All are PettingZoo `BaseParallelWrapper`s: `possible_agents`, `agents`, the spaces, `state()`,
 and `unwrapped` (with `model`, `data`, the world's arrays) reach the wrapped env; wrappers stack.
 """
 
@@ -172,3 +177,15 @@ class DiscretiseActions(BaseParallelWrapper):
         except (ValueError, TypeError):
             return False
         return value.dtype != object and self._ok(value[None], 1)
+
+
+class TeamReward(BaseParallelWrapper):
+    """Each robot's reward replaced by the mean over the robots in this step's reward dict;
+    observations, infos (``reward/<term>`` stay per robot), flags and physics untouched."""
+
+    def step(self, actions: Mapping[str, Any]):
+        obs, rewards, terminated, truncated, infos = self.env.step(actions)
+        if rewards:
+            mean = float(np.mean([float(r) for r in rewards.values()]))
+            rewards = {agent: mean for agent in rewards}
+        return obs, rewards, terminated, truncated, infos
