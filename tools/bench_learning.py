@@ -82,6 +82,11 @@ def f2(x) -> str:
     return "n/a" if x is None else f"{x:.2f}"
 
 
+def _mean_or_none(values: list) -> float | None:
+    known = [v for v in values if v is not None]
+    return float(np.mean(known)) if known else None
+
+
 def parse_sets(pairs: list[str]) -> tuple[dict, dict]:
     learner, env = {}, {}
     for pair in pairs:
@@ -265,7 +270,7 @@ def read_run(folder: Path, window: int) -> dict | None:
     else:
         last = evals[-1]
         summary = {k: last.get(k) for k in ("tsr", "acr", "tsr_sampled", "acr_sampled", "env_steps", "updates")}
-        summary["env_steps_per_s"] = float("nan")
+        summary["env_steps_per_s"] = None  # not known for a stopped run (JSON null, not NaN)
     eps = json.loads((folder / "train_episodes.json").read_text()) if (folder / "train_episodes.json").is_file() else {}
     episodes = eps.get("episodes", [])
     train_curve = []
@@ -310,7 +315,7 @@ def aggregate(runs: dict[int, dict], steps: int) -> dict:
         "final_acr_ci95": interval([r["final_acr"] for r in runs.values()]),
         "steps_to_threshold_mean": float(np.mean(hits)) if all(h is not None for h in hits) else None,
         "steps_to_threshold_ci95": interval(hits) if all(h is not None for h in hits) else None,
-        "env_steps_per_s_mean": float(np.mean([r["env_steps_per_s"] for r in runs.values()])),
+        "env_steps_per_s_mean": _mean_or_none([r["env_steps_per_s"] for r in runs.values()]),
     }
 
 
@@ -432,7 +437,7 @@ def main() -> int:
             hs = r["steps_to_threshold_sampled"]
             print(f"{algo:>9} {seed:>4} {f2(r['final_tsr']):>8} {f2(r['best_tsr']):>5} {f2(r['final_tsr_sampled']):>7} "
                   f"{r['final_train_tsr'] or float('nan'):9.2f} {r['final_acr']:8.1f} {hit if hit is not None else 'never':>8} "
-                  f"{hs if hs is not None else 'never':>8} {r['env_steps_per_s']:8.0f} {r['wall_s'] or float('nan'):7.0f}")
+                  f"{hs if hs is not None else 'never':>8} {r['env_steps_per_s'] or float('nan'):8.0f} {r['wall_s'] or float('nan'):7.0f}")
         a = agg[algo]
         print(f"{algo:>9}  all: final TSR {f2(a['final_tsr_mean'])} {a['final_tsr_ci95']}; final ACR {a['final_acr_mean']:.1f} {a['final_acr_ci95']}; steps to {THRESHOLD}: "
               f"{a['steps_to_threshold_mean']} {a['steps_to_threshold_ci95']}; passed {len(a['passed'])}/{len(runs)} greedy, "
