@@ -208,9 +208,9 @@ class ISOMAGCG(MAPPO):
                 and acted[1] is not None and np.array_equal(acted[1], carry):
             return acted[2]
         with torch.no_grad():
-            g = self.gain.forward_step(torch.as_tensor(obs, dtype=torch.float32), torch.as_tensor(carry),
-                                       torch.as_tensor(masks, dtype=torch.bool))
-        return g.probs.numpy()
+            p, _, _ = self._intents(torch.as_tensor(obs, dtype=torch.float32), torch.as_tensor(carry),
+                                    torch.as_tensor(masks, dtype=torch.bool))
+        return p.numpy()
 
     # ------------------------------------------------------------------ the PPO hooks
 
@@ -331,11 +331,13 @@ class ISOMAGCG(MAPPO):
                 out[f"agea/contribution/agent_{i}"] = float(self._contributions[i])
         with torch.no_grad():  # the potential Phi = sum_i w_i V_i - mu/2 sum_i KL_i, on gain_batch team-steps
             idx = self._team_sample(t)
-            rows = lambda x: x.reshape(-1, N, x.shape[-1])[idx]  # noqa: E731
-            x_a = rows(self._actor_features(t))
+            M = t["masks"].shape[0] * t["masks"].shape[1]  # explicit: p may have |I| = 0
+            rows = lambda x: x.reshape(M, *x.shape[2:])[idx]  # noqa: E731  (T, B, ...) -> the sampled team-steps
+            obs, p, masks = rows(t["obs"]), rows(t["p"]), rows(t["masks"])
+            x_a = self._intent_actor_in(obs, p)  # only the sample's inputs are built
             kl = self._kl_to_hat(self._dist(x_a), self.pi_hat(x_a))  # (k, N)
-            m = t["masks"].reshape(-1, N)[idx].to(torch.float32)
-            v = self.value_norm.denormalize(self.critic(rows(self._critic_features(t))).squeeze(-1))
+            m = masks.to(torch.float32)
+            v = self.value_norm.denormalize(self.critic(self._value_in(rows(t["state"]), obs, p, masks)).squeeze(-1))
             per_v = (v * m).sum(0) / m.sum(0).clamp_min(1)
             per_kl = (kl * m).sum(0) / m.sum(0).clamp_min(1)
             out["agea/phi"] = float((w * per_v).sum() - 0.5 * cfg.agea_mu * per_kl.sum())
