@@ -60,7 +60,7 @@ BENCH_LEARNER: dict[str, dict] = {
 }
 # Per-world env settings: navigation uses the potential-based progress shaping (Ng et al. 1999).
 BENCH_ENV: dict[str, dict] = {"navigation": {"reward_progress": 2.0}}
-THRESHOLD = 0.9
+THRESHOLD = 0.9  # the default goal (issues 8, 12); --threshold for others (collection: 0.8 easy, 0.5 default)
 
 
 def versions() -> dict:
@@ -256,7 +256,7 @@ def interval(values: list[float]) -> list[float] | None:
     return [float(res.confidence_interval.low), float(res.confidence_interval.high)]
 
 
-def read_run(folder: Path, window: int) -> dict | None:
+def read_run(folder: Path, window: int, threshold: float = THRESHOLD) -> dict | None:
     """A run's figures; a run stopped before its budget (no summary.json) is read from its
     last evaluation and marked ``"finished": False``."""
     metrics = folder / "metrics.jsonl"
@@ -277,9 +277,9 @@ def read_run(folder: Path, window: int) -> dict | None:
     for e in evals:  # training TSR over the last `window` episodes before each evaluation
         recent = [s for step, _, s in episodes if step <= e["env_steps"] and s is not None][-window:]
         train_curve.append(float(np.mean(recent)) if recent else None)
-    hit = next((e["env_steps"] for e in evals if (e["tsr"] or 0) >= THRESHOLD), None)
-    hit_sampled = next((e["env_steps"] for e in evals if (e.get("tsr_sampled") or 0) >= THRESHOLD), None)
-    hit_train = next((e["env_steps"] for e, t in zip(evals, train_curve) if (t or 0) >= THRESHOLD), None)
+    hit = next((e["env_steps"] for e in evals if (e["tsr"] or 0) >= threshold), None)
+    hit_sampled = next((e["env_steps"] for e in evals if (e.get("tsr_sampled") or 0) >= threshold), None)
+    hit_train = next((e["env_steps"] for e, t in zip(evals, train_curve) if (t or 0) >= threshold), None)
     return {
         "final_tsr": summary["tsr"], "final_acr": summary["acr"], "best_tsr": max((e["tsr"] or 0) for e in evals) if summary["tsr"] is not None else None,
         "final_tsr_sampled": summary.get("tsr_sampled"), "final_acr_sampled": summary.get("acr_sampled"),
@@ -319,7 +319,7 @@ def aggregate(runs: dict[int, dict], steps: int) -> dict:
     }
 
 
-def plot(path: Path, title: str, results: dict, random: dict | None) -> None:
+def plot(path: Path, title: str, results: dict, random: dict | None, threshold: float = THRESHOLD) -> None:
     try:
         import matplotlib
 
@@ -340,7 +340,7 @@ def plot(path: Path, title: str, results: dict, random: dict | None) -> None:
             axes[2].plot(xs, [np.nan if c["train_tsr"] is None else c["train_tsr"] for c in r["curve"]], **kw)
             axes[3].plot(xs, [c["acr"] for c in r["curve"]], **kw)
     for ax in axes[:3]:
-        ax.axhline(THRESHOLD, color="r", ls=":", lw=1, label=f"TSR {THRESHOLD}")
+        ax.axhline(threshold, color="r", ls=":", lw=1, label=f"TSR {threshold}")
     if random:
         axes[0].axhline(random["tsr"] or 0, color="k", ls="--", lw=1, label="random")
         axes[3].axhline(random["acr"], color="k", ls="--", lw=1, label="random")
@@ -378,6 +378,8 @@ def main() -> int:
                     help="pay every robot the team's mean reward (envs.wrappers.TeamReward); runs go to <world>_n<n>_team")
     ap.add_argument("--resume", action="store_true",
                     help="continue each run from its checkpoint up to --steps (a stopped or shorter run)")
+    ap.add_argument("--threshold", type=float, default=THRESHOLD,
+                    help=f"the TSR goal the runs are scored against (default {THRESHOLD})")
     ap.add_argument("--aggregate-only", action="store_true", help="only re-read the runs (finished or stopped) and redraw")
     ap.add_argument("--cost", action="store_true", help="only time act / observe / update (no training)")
     ap.add_argument("--child", help=argparse.SUPPRESS)  # "algo:seed": run one, in this process
@@ -424,13 +426,13 @@ def main() -> int:
     results: dict[str, dict[int, dict]] = {}
     for algo in args.algos:
         for seed in args.seeds:
-            r = read_run(base / algo / f"seed_{seed}", args.window)
+            r = read_run(base / algo / f"seed_{seed}", args.window, args.threshold)
             if r is not None:
                 results.setdefault(algo, {})[seed] = r
     agg = {a: aggregate(runs, args.steps) for a, runs in results.items()}
 
     print(f"\n{'algo':>9} {'seed':>4} {'eval TSR':>8} {'best':>5} {'sampled':>7} {'train TSR':>9} {'ACR':>8} "
-          f"{'to 0.9':>8} {'sampled':>8} {'steps/s':>8} {'wall s':>7}")
+          f"{'to ' + str(args.threshold):>8} {'sampled':>8} {'steps/s':>8} {'wall s':>7}")
     for algo, runs in results.items():
         for seed, r in sorted(runs.items()):
             hit = r["steps_to_threshold"]
@@ -439,7 +441,7 @@ def main() -> int:
                   f"{r['final_train_tsr'] or float('nan'):9.2f} {r['final_acr']:8.1f} {hit if hit is not None else 'never':>8} "
                   f"{hs if hs is not None else 'never':>8} {r['env_steps_per_s'] or float('nan'):8.0f} {r['wall_s'] or float('nan'):7.0f}")
         a = agg[algo]
-        print(f"{algo:>9}  all: final TSR {f2(a['final_tsr_mean'])} {a['final_tsr_ci95']}; final ACR {a['final_acr_mean']:.1f} {a['final_acr_ci95']}; steps to {THRESHOLD}: "
+        print(f"{algo:>9}  all: final TSR {f2(a['final_tsr_mean'])} {a['final_tsr_ci95']}; final ACR {a['final_acr_mean']:.1f} {a['final_acr_ci95']}; steps to {args.threshold}: "
               f"{a['steps_to_threshold_mean']} {a['steps_to_threshold_ci95']}; passed {len(a['passed'])}/{len(runs)} greedy, "
               f"{len(a['passed_sampled'])}/{len(runs)} sampled (final sampled TSR {a['final_tsr_sampled_mean']} "
               f"{a['final_tsr_sampled_ci95']})")
@@ -466,9 +468,9 @@ def main() -> int:
             print(f"{algo:>9}  CE against R_indep {r_indep}: {a['ce']}")
 
     title = f"{args.world} n={args.n}, {args.steps:,} env steps, env {st['env']}"
-    plot(base / "curves.png", title, results, random)
+    plot(base / "curves.png", title, results, random, args.threshold)
     (base / "bench.json").write_text(json.dumps({
-        "settings": st, "threshold": THRESHOLD, "criterion": f"greedy evaluation TSR >= {THRESHOLD} within {args.steps} env steps (headline); sampled actions beside it",
+        "settings": st, "threshold": args.threshold, "criterion": f"greedy evaluation TSR >= {args.threshold} within {args.steps} env steps (headline); sampled actions beside it",
         "versions": versions(), "random": random, "aggregate": agg,
         "results": {a: {str(s): r for s, r in runs.items()} for a, runs in results.items()},
     }, indent=2) + "\n")
