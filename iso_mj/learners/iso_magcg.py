@@ -94,6 +94,9 @@ class ISOMAGCGConfig(MAPPOConfig, ISOSettings):
     activation: Literal["tanh", "relu"] = Field("relu", description="Hidden activation (Table 5: ReLU).")
     lr_actor: float = Field(3e-4, gt=0, description="Actor learning rate (Table 5).")
     lr_critic: float = Field(1e-3, gt=0, description="Value learning rate (Table 5).")
+    rollout_length: int = Field(256, ge=1, description=(
+        "T: steps per world in one rollout. 256, MAPPO's old default: ISO-MAGCG's figures (issue 12) were "
+        "measured with it and have not been re-measured at MAPPO's 128."))
     gain_epochs: int = Field(4, ge=0, description="GAIN steps per update, after the PPO epochs (ours).")
     gain_batch: int = Field(256, ge=1, description="Team-steps per GAIN step and per AGEA estimate (Table 5 batch size).")
     agea_beta: float = Field(0.2, gt=0, le=1, description=(

@@ -80,7 +80,10 @@ class MAPPOConfig(LearnerConfig):
     clip: float = Field(0.2, gt=0, description="PPO ratio clip epsilon (Table 6: 0.2).")
     value_clip: float = Field(0.2, ge=0, description="PPO value clipping around the old prediction, normalised units (0 = off).")
     huber_delta: float = Field(10.0, gt=0, description="Huber delta of the value loss (MAPPO code: 10).")
-    rollout_length: int = Field(256, ge=1, description="T: steps per world in one rollout; an update every T x B env steps.")
+    rollout_length: int = Field(128, ge=1, description=(
+        "T: steps per world in one rollout; an update every T x B env steps. 128 since 2026-12-21: on "
+        "defense n = 8 (Discrete(9)) T = 256 never passed TSR 0 in 1M steps, T = 128 passed 0.9 (issue 17); "
+        "on navigation n = 4 T = 128 learnt as fast or faster."))
     epochs: int = Field(5, ge=1, description="PPO epochs over each rollout (MAPPO code: 5-15).")
     minibatches: int = Field(4, ge=1, description="Minibatches per epoch (the rollout's agent-steps split evenly).")
     entropy_coef: float = Field(0.01, ge=0, description="Entropy bonus (MAPPO code: 0.01).")
