@@ -184,12 +184,13 @@ def cost(args) -> dict:
     torch.set_num_threads(1)
     from iso_mj.worlds import make_env
     from iso_mj.experiment.runner import Runner
+    from iso_mj.learners.mappo import MAPPOConfig
 
     st = settings(args)
     out = {"world": args.world, "n_agents": args.n, "versions": versions(), "run": st["run"]}
     for algo in args.algos:
         B = args.num_envs
-        steps = 3 * B * st["learners"][algo].get("rollout_length", 256) if algo in ("mappo", "ippo") else 4000
+        steps = 3 * B * st["learners"][algo].get("rollout_length", MAPPOConfig().rollout_length) if algo in ("mappo", "ippo") else 4000
         runner = Runner(lambda i: world_env(args, st), algo,
                         {**st["run"], "steps": steps, "eval_every": 10 * steps, "eval_episodes": 1},
                         st["learners"][algo])
