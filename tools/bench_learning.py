@@ -5,8 +5,8 @@ within 400k env steps on each of 3 seeds.  The headline TSR is the runner's gree
 evaluation (argmax / mean actions, ``eval_episodes`` fixed evaluation seeds); the
 training TSR (sampled actions, the last ``--window`` training episodes) is reported
 beside it.  For each learner it reports the env steps at which the criterion was first
-met, the final TSR, and their mean with a 95% interval over seeds (scipy bootstrap,
-percentile, where there are >= 2 seeds).
+met, the final TSR, and their mean with a 95% interval over seeds (Student's t,
+``iso_mj.experiment.report.mean_ci``, where there are >= 2 seeds).
 
     .venv/bin/python tools/bench_learning.py                                # MAPPO and IPPO, 3 seeds, 400k
     .venv/bin/python tools/bench_learning.py --algos mappo --seeds 0 --steps 200000
@@ -242,19 +242,13 @@ def cost(args) -> dict:
 
 
 def interval(values: list[float]) -> list[float] | None:
-    """95% bootstrap (percentile) interval of the mean; None under 2 values or no scipy."""
-    vals = [v for v in values if v is not None and np.isfinite(v)]
-    if len(vals) < 2:
-        return None
-    if len(set(vals)) == 1:
-        return [vals[0], vals[0]]
-    try:
-        from scipy.stats import bootstrap
-    except ImportError:
-        return None
-    res = bootstrap((np.asarray(vals),), np.mean, confidence_level=0.95, method="percentile",
-                    random_state=np.random.default_rng(0), n_resamples=10_000)
-    return [float(res.confidence_interval.low), float(res.confidence_interval.high)]
+    """95% interval of the mean over seeds: Student's t (``iso_mj.experiment.report.mean_ci``,
+    the project's one interval). A percentile bootstrap over three seeds is far too narrow,
+    and it is what this tool printed before 2026-12-21. None under 2 values."""
+    from iso_mj.experiment.report import mean_ci
+
+    ci = mean_ci(values)
+    return None if ci.low is None else [ci.low, ci.high]
 
 
 def read_run(folder: Path, window: int, threshold: float = THRESHOLD) -> dict | None:
