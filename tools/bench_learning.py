@@ -314,6 +314,32 @@ def aggregate(runs: dict[int, dict], steps: int) -> dict:
     }
 
 
+def comparison_table(world: str, agg: dict) -> str:
+    """Markdown: each learner's greedy and sampled TSR, ACR and CE (mean [95% t interval] over
+    its seeds; TSR and CE in %) with the paper's Table 7 figures for the world beside them."""
+    from iso_mj.experiment.paper_tables import TABLE7_NOTE, table7_row
+
+    def cell(mean, ci, scale=1.0, digits=1):
+        if mean is None:
+            return "n/a"
+        text = f"{scale * mean:.{digits}f}"
+        return text if ci is None else f"{text} [{scale * ci[0]:.{digits}f}, {scale * ci[1]:.{digits}f}]"
+
+    def paper(row, key):
+        return "" if row is None else f"{row[key][0]} ± {row[key][1]}"
+
+    lines = ["| learner | seeds | TSR % (greedy) | TSR % (sampled) | ACR | CE % | paper TSR % | paper ACR | paper CE % |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for algo, a in agg.items():
+        row = table7_row(world, algo)
+        lines.append(
+            f"| {algo} | {len(a['seeds'])} | {cell(a['final_tsr_mean'], a['final_tsr_ci95'], 100)} "
+            f"| {cell(a['final_tsr_sampled_mean'], a['final_tsr_sampled_ci95'], 100)} "
+            f"| {cell(a['final_acr_mean'], a['final_acr_ci95'])} | {cell(a.get('ce'), a.get('ce_ci95'), 100)} "
+            f"| {paper(row, 'tsr')} | {paper(row, 'acr')} | {paper(row, 'ce')} |")
+    return "\n".join(lines) + f"\n\nIntervals: Student's t over seeds. Paper columns: {TABLE7_NOTE}."
+
+
 def plot(path: Path, title: str, results: dict, random: dict | None, threshold: float = THRESHOLD) -> None:
     try:
         import matplotlib
@@ -325,7 +351,10 @@ def plot(path: Path, title: str, results: dict, random: dict | None, threshold: 
         print("matplotlib missing: no curves.png")
         return
     fig, axes = plt.subplots(1, 4, figsize=(20, 4.2))
-    colors = {"mappo": "tab:blue", "ippo": "tab:orange", "iso_magcg": "tab:green"}
+    fixed = {"mappo": "tab:blue", "ippo": "tab:orange", "iso_magcg": "tab:green"}  # as in earlier figures
+    others = iter(c for c in ("tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray", "tab:olive", "tab:cyan")
+                  if c not in fixed.values())
+    colors = {algo: fixed.get(algo) or next(others, None) for algo in results}  # one colour a learner, all seeds
     for algo, runs in results.items():
         for i, (seed, r) in enumerate(sorted(runs.items())):
             xs = [c["env_steps"] for c in r["curve"]]
@@ -460,7 +489,14 @@ def main() -> int:
         r_indep = load_independent_return(args.world, args.n, args.independent_root)
         for algo, a in agg.items():
             a["r_indep"], a["ce"] = r_indep, cooperation_efficiency(a["final_acr_mean"], r_indep)
+            ces = [cooperation_efficiency(r["final_acr"], r_indep) for r in results[algo].values()]
+            a["ce_ci95"] = interval(ces) if r_indep is not None else None
             print(f"{algo:>9}  CE against R_indep {r_indep}: {a['ce']}")
+
+    table = comparison_table(args.world, agg)
+    print("\n" + table)
+    (base / "comparison.md").write_text(
+        f"# {args.world} n = {args.n}, {args.steps:,} env steps, seeds {args.seeds}\n\n{table}\n")
 
     title = f"{args.world} n={args.n}, {args.steps:,} env steps, env {st['env']}"
     plot(base / "curves.png", title, results, random, args.threshold)
