@@ -352,8 +352,7 @@ def plot(path: Path, title: str, results: dict, random: dict | None, threshold: 
         return
     fig, axes = plt.subplots(1, 4, figsize=(20, 4.2))
     fixed = {"mappo": "tab:blue", "ippo": "tab:orange", "iso_magcg": "tab:green"}  # as in earlier figures
-    others = iter(c for c in ("tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray", "tab:olive", "tab:cyan")
-                  if c not in fixed.values())
+    others = iter(("tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray", "tab:olive", "tab:cyan"))
     colors = {algo: fixed.get(algo) or next(others, None) for algo in results}  # one colour a learner, all seeds
     for algo, runs in results.items():
         for i, (seed, r) in enumerate(sorted(runs.items())):
@@ -490,7 +489,7 @@ def main() -> int:
         for algo, a in agg.items():
             a["r_indep"], a["ce"] = r_indep, cooperation_efficiency(a["final_acr_mean"], r_indep)
             ces = [cooperation_efficiency(r["final_acr"], r_indep) for r in results[algo].values()]
-            a["ce_ci95"] = interval(ces) if r_indep is not None else None
+            a["ce_ci95"] = interval(ces)  # None without R_indep: every per-seed CE is None
             print(f"{algo:>9}  CE against R_indep {r_indep}: {a['ce']}")
 
     table = comparison_table(args.world, agg)

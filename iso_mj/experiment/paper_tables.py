@@ -56,7 +56,4 @@ def table7_row(world: str, learner: str) -> dict[str, _Metric] | None:
     """The paper's Table 7 figures for a learner on one of its three worlds, or None where
     the paper has none: IPPO and the other learners it did not run, other worlds, and presets
     (``collection-easy`` is not the paper's scenario)."""
-    base = world.split("-", 1)[0]
-    if base != world:  # a preset is not the paper's scenario: no paper column beside it
-        return None
-    return TABLE7.get(base, {}).get(learner)
+    return TABLE7.get(world, {}).get(learner)  # a preset's name is not a key: no paper column
