@@ -158,6 +158,8 @@ class CollectionConfig(WorldConfig):
     reward_step: float = Field(-0.01, description="Reward per step per robot (efficiency: finish sooner).")
     reward_approach: float = Field(0.0, description="Optional potential-based shaping (per metre): a robot that holds nothing gets closer to the reach of the nearest undelivered resource; 0 = off. See the spec table in iso_mj/worlds/collection/task.py.")
     reward_carry: float = Field(0.0, description="Optional potential-based shaping (per metre): the resource a robot holds gets closer to the depot's edge; 0 = off. See the spec table in iso_mj/worlds/collection/task.py.")
+    shaping_discount: float = Field(1.0, gt=0.0, le=1.0, description="The shaping reward is shaping_discount x the next potential - the last one (Ng et al. 1999's F = gamma Phi' - Phi). 1 = the plain change (a discounting learner then values gripping early and releasing late); set it to the learner's gamma (0.99) for shaping that leaves the optimal policy unchanged.")
+    split_among_holders: bool = Field(False, description="Split a resource's delivery reward and carry potential equally among the robots holding it, and aim the approach potential at the nearest resource that still needs a holder (a light one nobody holds, a heavy one held by fewer than two), so the team earns nothing for piling onto a resource someone already tows. False = each holder is paid in full (collection_v1 as first published).")
 
     @model_validator(mode="after")
     def _heavy_count(self) -> "CollectionConfig":

@@ -400,28 +400,62 @@ def test_shaping_is_off_by_default():
     assert (total["approach"] == 0.0).all() and (total["carry"] == 0.0).all()
 
 
-def test_shaping_is_potential_based_over_an_episode():
-    env = make_env("collection", n_agents=6, reward_approach=0.5, reward_carry=0.3)
+@pytest.mark.parametrize("discount, split", [(1.0, False), (0.9, True)])
+def test_shaping_is_potential_based_over_an_episode(discount, split):
+    env = make_env("collection", n_agents=6, reward_approach=0.5, reward_carry=0.3,
+                   shaping_discount=discount, split_among_holders=split)
     env.reset(seed=101)
     start = env.shaping_potentials()
     total = {term: np.zeros(6) for term in REWARD_TERMS}
-    deliveries = 0
+    deliveries, t = 0, 0
     while env.agents:
         before = env.shaping_potentials()
         _, _, _, _, infos = env.step(collection_heuristic(env))
         after = env.shaping_potentials()
         for i, agent in enumerate(env.possible_agents):
             terms = terms_of(infos[agent])
-            assert terms["approach"] == pytest.approx(after[0, i] - before[0, i], abs=1e-12)
-            assert terms["carry"] == pytest.approx(after[1, i] - before[1, i], abs=1e-12)
-            total["approach"][i] += terms["approach"]
-            total["carry"][i] += terms["carry"]
-        deliveries = int(env.delivered.sum())
+            assert terms["approach"] == pytest.approx(discount * after[0, i] - before[0, i], abs=1e-12)
+            assert terms["carry"] == pytest.approx(discount * after[1, i] - before[1, i], abs=1e-12)
+            total["approach"][i] += discount**t * terms["approach"]
+            total["carry"][i] += discount**t * terms["carry"]
+        deliveries, t = int(env.delivered.sum()), t + 1
     assert deliveries >= 5
-    # The sum over the episode telescopes to the potentials' change (undiscounted, as
-    # navigation's reward_progress): no loop of states can pay.
-    np.testing.assert_allclose(total["approach"], env.shaping_potentials()[0] - start[0], atol=1e-9)
-    np.testing.assert_allclose(total["carry"], env.shaping_potentials()[1] - start[1], atol=1e-9)
+    # The discounted sum over the episode telescopes to the potentials' change,
+    # discount^T Phi_T - Phi_0 (Ng et al. 1999): no loop of states can pay.
+    end = env.shaping_potentials()
+    np.testing.assert_allclose(total["approach"], discount**t * end[0] - start[0], atol=1e-9)
+    np.testing.assert_allclose(total["carry"], discount**t * end[1] - start[1], atol=1e-9)
+
+
+def test_split_among_holders_pays_a_team_the_same_however_many_hold_a_resource():
+    """Two robots on one light resource: each gets half its carry potential and half its
+    delivery, and a third robot's approach potential aims past it at a resource still free."""
+    env = make_env("collection", n_agents=3, reward_approach=0.5, reward_carry=0.5, split_among_holders=True)
+    cfg = env.config
+    res = FAR.copy()
+    res[4] = [2.7, 0.0]  # light, 0.7 m beyond the depot's edge, between robots 0 (east) and 1 (west)
+    env.reset(seed=0)
+    env.set_layout([[3.4, 0.0], [2.0, 0.0], [-6.0, -6.0]], [np.pi, 0.0, 0.0], res)
+    for _ in range(10):
+        touching = env.pad_contacts()[:2, 4]
+        if touching.all():
+            break
+        env.step({"robot_0": STOP if touching[0] else FORWARD, "robot_1": STOP if touching[1] else FORWARD,
+                  "robot_2": STOP})
+    env.step({"robot_0": GRIP, "robot_1": GRIP, "robot_2": STOP})
+    assert (env.grip[:2] == 4).all() and env.holders()[4] == 2
+    gap = np.linalg.norm(env.resource_positions[4]) - cfg.depot_radius
+    potentials = env.shaping_potentials()
+    np.testing.assert_allclose(potentials[1, :2], 0.5 * (env._carry_span - gap) / 2, atol=1e-9)
+    free = [r for r in range(cfg.n_resources) if r != 4]  # resource 4 needs no more hands
+    reach = np.linalg.norm(env.resource_positions[free] - env.positions[2], axis=1) - env.resource_radii[free] - 0.28
+    assert potentials[0, 2] == pytest.approx(0.5 * (env._approach_span - reach.min()), abs=1e-9)
+    for _ in range(30):  # both drive west, into the depot
+        _, _, _, _, infos = env.step({"robot_0": FORWARD, "robot_1": BACKWARD, "robot_2": STOP})
+        if env.delivered[4]:
+            break
+    assert env.delivered[4]
+    assert [infos[f"robot_{i}"]["reward/delivery"] for i in range(3)] == pytest.approx([2.5, 2.5, 0.0])
 
 
 def test_shaping_pays_approach_and_carry_progress_and_never_punishes_grip_or_delivery():

@@ -13,7 +13,7 @@
 | Physics | timestep 0.01 s, `frame_skip` 10, so one env step is 0.1 s |
 | Observation | `Box(-2, 2, (13 + 5K + 4M,))`, float32, clipped, in blocks: own position / (size/2) (2), heading cos, sin (2), velocity / 1.5 m/s (2), yaw rate / 3 rad/s (1), holding flag (1), held resource is heavy (1), holding a heavy resource alone (1: nobody else holds it, so it will not move), grip would take hold now (1: holding nothing and the pad touches an undelivered resource), depot position relative to the robot in the robot frame / size (2); for the K = `n_resources_observed` nearest undelivered resources, nearest first: relative positions in the robot frame / size (2K), heavy flags (K), robots other than this one gripping it / 2 (K), present flags (K); for the M = `n_neighbours` nearest robots: relative positions in the robot frame / size (2M), their gripping flags (M), present flags (M). Missing entries are zeros. |
 | State | `Box(-2, 2, (7n + 5R + 2,))`: robot positions / (size/2) (2n), heading cos, sin (2n), velocities / 1.5 (2n), gripping flags (n); resource positions / (size/2) (2R), heavy flags (R), delivered flags (R), number of robots gripping it / 2 (R); depot position / (size/2) (2) |
-| Rewards | per robot and step, the sum of five named terms (`REWARD_TERMS`): **step** `reward_step` (-0.01); **delivery** `reward_delivery` (+5) to each robot gripping a resource at the step its centre enters the depot disc (a resource pushed in with nobody gripping it pays `reward_delivery / n` to every robot in play instead); **coop** `reward_coop` (1 per metre) x the new progress of a heavy resource that this robot and another within `d_coop` (3 m) both hold: how much closer to the depot's edge it got than it has ever been this episode (a record kept whether or not anyone holds it), so holding still, or going back and forth, pays nothing and each metre of its way pays once; **approach** and **carry**: optional potential-based shaping, off by default (`reward_approach`, `reward_carry`, per metre), the step's change of `shaping_potentials()`: with K resources delivered (by anyone), g the arena diagonal and d the farthest a resource can lie beyond the depot's edge, approach = `reward_approach` x (K g + g when holding, else g - the gap from the robot to the reach (radius + 0.28 m pad) of the nearest undelivered resource), carry = `reward_carry` x (K d + d - the held resource's distance beyond the depot edge when holding, else 0). Both are continuous in the motion and only jump on grips, releases and deliveries; a grip (gap ~ 0 to holding) and every delivery never lower them, so the right action is never punished; a release gives back what the grip gave (nothing to farm). The shaped return of an episode telescopes to the potentials' change (undiscounted, as navigation's `reward_progress`): in effect (g `reward_approach` + d `reward_carry`) more per delivery, to every robot. With shaping on, `reward_approach` = `reward_carry` = 0.5 pays about 0.05 per step of driving straight at a resource or towing one home |
+| Rewards | per robot and step, the sum of five named terms (`REWARD_TERMS`): **step** `reward_step` (-0.01); **delivery** `reward_delivery` (+5) to each robot gripping a resource at the step its centre enters the depot disc (with `split_among_holders`, divided equally among them) (a resource pushed in with nobody gripping it pays `reward_delivery / n` to every robot in play instead); **coop** `reward_coop` (1 per metre) x the new progress of a heavy resource that this robot and another within `d_coop` (3 m) both hold: how much closer to the depot's edge it got than it has ever been this episode (a record kept whether or not anyone holds it), so holding still, or going back and forth, pays nothing and each metre of its way pays once; **approach** and **carry**: optional potential-based shaping, off by default (`reward_approach`, `reward_carry`, per metre), the step's change of `shaping_potentials()`: with K resources delivered (by anyone), g the arena diagonal and d the farthest a resource can lie beyond the depot's edge, approach = `reward_approach` x (K g + g when holding, else g - the gap from the robot to the reach (radius + 0.28 m pad) of the nearest undelivered resource), carry = `reward_carry` x (K d + d - the held resource's distance beyond the depot edge when holding, else 0). Both are continuous in the motion and only jump on grips, releases and deliveries; a grip (gap ~ 0 to holding) and every delivery never lower them, so the right action is never punished; a release gives back what the grip gave (nothing to farm). Each term is `shaping_discount` x the new potential - the last one (Ng et al.'s F = γΦ' - Φ; the default 1 is the plain change, as navigation's `reward_progress`; set it to the learner's γ, 0.99, so that the optimal policy is unchanged: with 1, a discounting learner values a grip's jump more than the release that gives it back later), so the episode's return discounted by `shaping_discount` telescopes to the potentials' change: in effect (g `reward_approach` + d `reward_carry`) more per delivery, to every robot. With `split_among_holders` (off by default), a held resource's carry potential is divided equally among its holders and the approach potential aims at the nearest resource that still needs a holder (a light one nobody holds, a heavy one held by fewer than two), so piling onto a resource someone already tows earns the team nothing. With shaping on, `reward_approach` = `reward_carry` = 0.5 pays about 0.05 per step of driving straight at a resource or towing one home |
 | Delivery | a delivered resource is released (its hitches switched off) and parked at rest at a storage spot outside the east wall; no body is deleted |
 | Termination | none per robot; the episode ends for everyone on success |
 | Truncation | after `max_steps` (600) env steps |
@@ -215,8 +215,9 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
         if arrived.any():
             self._deliver(np.flatnonzero(arrived), terms["delivery"], events)
         potentials = self.shaping_potentials()
-        terms["approach"] = potentials[0] - self._potentials[0]
-        terms["carry"] = potentials[1] - self._potentials[1]
+        discounted = cfg.shaping_discount * potentials  # F = gamma Phi' - Phi (gamma = 1: the plain change)
+        terms["approach"] = discounted[0] - self._potentials[0]
+        terms["carry"] = discounted[1] - self._potentials[1]
         self._potentials = potentials
         rewards = terms["step"] + terms["delivery"] + terms["coop"] + terms["approach"] + terms["carry"]
         self._record_reward_terms(terms, events)
@@ -239,17 +240,24 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
                        undelivered resource's reach, g when none is left))
             carry    = reward_carry * (K d + (d - held resource's distance beyond the depot
                        edge if holding else 0))
+        With `split_among_holders`, the carry part is divided by the resource's holders and
+        the approach gap is to the nearest resource that still needs a holder.
         Gripping (gap ~ 0 -> holding) and every delivery never lower either; only a release
-        takes back what the grip gave. The shaping reward is the step's change of each."""
+        takes back what the grip gave. The shaping reward is `shaping_discount` x the new
+        potential - the last one."""
         cfg, n = self.config, self._n
         out = np.zeros((2, n))
         if not (cfg.reward_approach or cfg.reward_carry):
             return out
         K = float(self.delivered.sum())
         holding = self.grip >= 0
+        holders = self.holders()
         if cfg.reward_approach:
             g = self._approach_span
-            free = np.flatnonzero(~self.delivered)
+            free = ~self.delivered
+            if cfg.split_among_holders:  # only resources that still need a hand
+                free &= holders < np.where(self.heavy, 2, 1)
+            free = np.flatnonzero(free)
             if len(free):
                 rel = self.resource_positions[free][None, :, :] - self.positions[:, None, :]
                 reach = np.hypot(rel[..., 0], rel[..., 1]) - self.resource_radii[free][None, :] - PAD_REACH
@@ -259,9 +267,17 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
             out[0] = cfg.reward_approach * (K * g + np.where(holding, g, g - gap))
         if cfg.reward_carry:
             d = self._carry_span
-            held_gap = self._depot_gap()[np.maximum(self.grip, 0)]
-            out[1] = cfg.reward_carry * (K * d + np.where(holding, d - np.minimum(held_gap, d), 0.0))
+            held = np.maximum(self.grip, 0)
+            carried = d - np.minimum(self._depot_gap()[held], d)
+            if cfg.split_among_holders:  # a resource's potential is the same however many hold it
+                carried = carried / np.maximum(holders[held], 1)
+            out[1] = cfg.reward_carry * (K * d + np.where(holding, carried, 0.0))
         return out
+
+    def holders(self) -> np.ndarray:
+        """(R,) int: how many robots grip each resource now."""
+        held = self.grip[self.grip >= 0]
+        return np.bincount(held, minlength=self.config.n_resources)
 
     def _deliver(self, arrived: np.ndarray, delivery: np.ndarray, events: dict[str, float]) -> None:
         """Pay for (into `delivery`, per robot), release and park the resources that just
@@ -271,7 +287,7 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
         for r in arrived:
             holders = np.flatnonzero(self.grip == r)
             if len(holders):
-                delivery[holders] += cfg.reward_delivery
+                delivery[holders] += cfg.reward_delivery / (len(holders) if cfg.split_among_holders else 1)
                 self._release(holders)
             else:
                 delivery[live] += cfg.reward_delivery / self._n
@@ -319,7 +335,7 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
         obs[:, 7] = gripping
         held_heavy = gripping & self.heavy[self.grip]
         obs[:, 8] = held_heavy
-        holders = np.bincount(self.grip[gripping], minlength=R)
+        holders = self.holders()
         obs[:, 9] = held_heavy & (holders[self.grip] == 1)  # holding a heavy resource alone: it will not move
         obs[:, 10] = ~gripping & (self.pad_contacts() & ~self.delivered).any(axis=1)  # GRIP would take hold now
         # One rotation for the depot and every resource offset together.
@@ -386,7 +402,7 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
 
     def state(self) -> np.ndarray:
         half = self.config.arena_size / 2.0
-        counts = np.bincount(self.grip[self.grip >= 0], minlength=self.config.n_resources)
+        counts = self.holders()
         parts = [
             (self.positions / half).ravel(),
             self.cos_sin.ravel(),
