@@ -378,6 +378,23 @@ def test_resume_refuses_a_different_env_learner_or_version_naming_the_field(tmp_
     one_error_line(cli.invoke(app, [*TRAIN, "--out", str(out), "--resume", "--steps", "30"]), "versions.mujoco", "2.0.0")
 
 
+def test_resume_of_a_run_saved_before_a_config_field_existed_counts_it_as_its_default(tmp_path):
+    """A new option defaults to the old behaviour, so a run saved without it still resumes,
+    unless this run sets it to something else."""
+    out = tmp_path / "run"
+    train = [*TRAIN, "--out", str(out), "--set", "rollout_length=8"]
+    train[train.index("random")] = "mappo"
+    assert cli.invoke(app, train).exit_code == 0
+    payload = load_checkpoint(out)
+    del payload["resolved_config"]["env"]["config"]["reward_progress"]  # as if saved before they came in
+    del payload["resolved_config"]["learner_config"]["gamma"]
+    save_checkpoint(out / "checkpoint.pt", payload)
+    assert cli.invoke(app, [*train, "--resume", "--steps", "30"]).exit_code == 0
+    save_checkpoint(out / "checkpoint.pt", payload)
+    one_error_line(cli.invoke(app, [*train, "--resume", "--steps", "30", "--set", "env.reward_progress=1.5"]),
+                   "env.config.reward_progress", "0.0", "1.5")
+
+
 def test_resume_brings_back_recent_returns(tmp_path):
     from iso_mj.experiment.runner import Runner
 

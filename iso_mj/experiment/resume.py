@@ -14,10 +14,12 @@ from __future__ import annotations
 import os
 from typing import Any
 
+from pydantic_core import to_jsonable_python
+
 from iso_mj.experiment.checkpoints import VERSION, CheckpointError, load_checkpoint
 from iso_mj.experiment.run_folder import RunFolderError
 
-__all__ = ["RESUME_RUN_KEYS", "check_resume", "env_fingerprint", "load_for_resume", "versions"]
+__all__ = ["RESUME_RUN_KEYS", "check_resume", "config_defaults", "env_config_defaults", "env_fingerprint", "load_for_resume", "versions"]
 
 # The run settings a resumed run must share with the run it continues (the others, such as
 # `steps`, may change: resuming with more steps is how a run is extended).
@@ -37,16 +39,42 @@ def versions() -> dict[str, str]:
     return {k: str(v) for k, v in found.items()}  # plain str (torch's is a str subclass YAML cannot dump)
 
 
-def env_fingerprint(env: Any) -> dict[str, Any]:
-    """The env's id (``navigation_v0``) and full config as JSON values, looked up through wrappers."""
+def _inner_env(env: Any) -> Any:
+    """The env that holds the world's config, looked up through wrappers."""
     inner = env
     for _ in range(8):  # wrappers keep the env they wrap in `.env`
         if getattr(inner, "config", None) is not None or getattr(inner, "env", None) is None:
             break
         inner = inner.env
+    return inner
+
+
+def env_fingerprint(env: Any) -> dict[str, Any]:
+    """The env's id (``navigation_v0``) and full config as JSON values, looked up through wrappers."""
+    inner = _inner_env(env)
     config = getattr(inner, "config", None)
     dump = config.model_dump(mode="json") if hasattr(config, "model_dump") else None
     return {"name": str(getattr(inner, "name", type(inner).__name__)), "config": dump}
+
+
+def env_config_defaults(env: Any) -> dict[str, Any]:
+    """`config_defaults` of the env's world config (empty for an env without one)."""
+    return config_defaults(getattr(_inner_env(env), "config", None))
+
+
+def config_defaults(config: Any) -> dict[str, Any]:
+    """Each field's default of a pydantic config, as JSON values (what a field added after a
+    run was saved meant for that run: a new option defaults to the old behaviour)."""
+    fields = getattr(type(config), "model_fields", {})
+    return to_jsonable_python({name: f.get_default(call_default_factory=True)
+                               for name, f in fields.items() if not f.is_required()})
+
+
+def _with_defaults(saved: Any, defaults: dict[str, Any] | None) -> Any:
+    """`saved` (a config dict) with the fields it lacks filled from `defaults`."""
+    if not defaults or not isinstance(saved, dict):
+        return saved
+    return {**{k: v for k, v in defaults.items() if k not in saved}, **saved}
 
 
 def _differences(saved: Any, current: Any, prefix: str) -> list[str]:
@@ -65,13 +93,20 @@ def _leaf(tree: Any, dotted: str) -> Any:
     return tree
 
 
-def check_resume(saved: dict, current: dict, where: str | os.PathLike) -> None:
+def check_resume(saved: dict, current: dict, where: str | os.PathLike,
+                 env_defaults: dict[str, Any] | None = None, learner_defaults: dict[str, Any] | None = None) -> None:
     """RunFolderError naming the first field in which the checkpoint's resolved config `saved`
     and this run's `current` differ: env, learner, learner_config, spec, versions, and the
-    run settings in RESUME_RUN_KEYS."""
-    parts = [("env", saved.get("env"), current.get("env")), ("versions", saved.get("versions"), current.get("versions")),
+    run settings in RESUME_RUN_KEYS. An env or learner config field that `saved` lacks (added
+    to iso-mj after the run) counts as its default, from `env_defaults` / `learner_defaults`
+    (`config_defaults`), so a run saved before a new option came in still resumes."""
+    saved_env = saved.get("env")
+    if isinstance(saved_env, dict):
+        saved_env = {**saved_env, "config": _with_defaults(saved_env.get("config"), env_defaults)}
+    parts = [("env", saved_env, current.get("env")), ("versions", saved.get("versions"), current.get("versions")),
              ("learner", saved.get("learner"), current.get("learner")),
-             ("learner_config", saved.get("learner_config"), current.get("learner_config")),
+             ("learner_config", _with_defaults(saved.get("learner_config"), learner_defaults),
+              current.get("learner_config")),
              ("spec", saved.get("spec"), current.get("spec"))]
     run_saved, run_now = saved.get("run") or {}, current.get("run") or {}
     parts.append(("run", {k: run_saved.get(k) for k in RESUME_RUN_KEYS}, {k: run_now.get(k) for k in RESUME_RUN_KEYS}))
@@ -86,11 +121,13 @@ def check_resume(saved: dict, current: dict, where: str | os.PathLike) -> None:
             )
 
 
-def load_for_resume(path: str | os.PathLike | None, current: dict) -> dict[str, Any]:
+def load_for_resume(path: str | os.PathLike | None, current: dict, env_defaults: dict[str, Any] | None = None,
+                    learner_defaults: dict[str, Any] | None = None) -> dict[str, Any]:
     """The checkpoint at `path`, once it is known to continue the run `current` describes
-    (its resolved config); CheckpointError without a path or a readable checkpoint."""
+    (its resolved config; fields added since count as the defaults given, see check_resume);
+    CheckpointError without a path or a readable checkpoint."""
     if path is None:
         raise CheckpointError("--resume needs an output folder")
     payload = load_checkpoint(path)
-    check_resume(payload.get("resolved_config", {}), current, path)
+    check_resume(payload.get("resolved_config", {}), current, path, env_defaults, learner_defaults)
     return payload

@@ -52,7 +52,7 @@ from iso_mj.experiment.metrics import (
     cooperation_efficiency_of_run,
     task_success_rate,
 )
-from iso_mj.experiment.resume import env_fingerprint, load_for_resume, versions
+from iso_mj.experiment.resume import config_defaults, env_config_defaults, env_fingerprint, load_for_resume, versions
 from iso_mj.experiment.run_config import RunConfig, validate_run
 from iso_mj.experiment.run_folder import RunFolder
 from iso_mj.experiment.spec import env_spec
@@ -121,6 +121,7 @@ class Runner:
         self.recent_returns: list[float] = []
         self.resume, self.force = resume, force  # force: replace a run already in `out`
         self.env_info = env_fingerprint(probe)  # what a resume must match (resume.check_resume)
+        self.env_defaults = env_config_defaults(probe)  # what a field a saved run lacks meant then
         self.folder: RunFolder | None = None  # the locked run folder while run() runs
         self.subscribers: list[Callback] = list(self.callbacks)  # run(): the folder's loggers first
         self.checkpoint_path = self.out / "checkpoint.pt" if self.out is not None else None
@@ -159,7 +160,8 @@ class Runner:
         save_checkpoint(self.checkpoint_path, self._payload())
 
     def _restore(self) -> None:
-        payload = load_for_resume(self.checkpoint_path, self.resolved_config())
+        payload = load_for_resume(self.checkpoint_path, self.resolved_config(), self.env_defaults,
+                                  config_defaults(self.learner_cfg))
         self.learner.load_state_dict(payload["learner_state"])
         torch.set_rng_state(payload["torch_rng"])
         for r, st in zip(self.seed_rngs, payload["seed_rngs"]):
