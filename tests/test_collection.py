@@ -447,6 +447,7 @@ def test_split_among_holders_pays_a_team_the_same_however_many_hold_a_resource()
     gap = np.linalg.norm(env.resource_positions[4]) - cfg.depot_radius
     potentials = env.shaping_potentials()
     np.testing.assert_allclose(potentials[1, :2], 0.5 * (env._carry_span - gap) / 2, atol=1e-9)
+    np.testing.assert_allclose(potentials[0, :2], 0.5 * env._approach_span / 2, atol=1e-9)  # one hand too many
     free = [r for r in range(cfg.n_resources) if r != 4]  # resource 4 needs no more hands
     reach = np.linalg.norm(env.resource_positions[free] - env.positions[2], axis=1) - env.resource_radii[free] - 0.28
     assert potentials[0, 2] == pytest.approx(0.5 * (env._approach_span - reach.min()), abs=1e-9)

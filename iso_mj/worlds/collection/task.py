@@ -13,7 +13,7 @@
 | Physics | timestep 0.01 s, `frame_skip` 10, so one env step is 0.1 s |
 | Observation | `Box(-2, 2, (13 + 5K + 4M,))`, float32, clipped, in blocks: own position / (size/2) (2), heading cos, sin (2), velocity / 1.5 m/s (2), yaw rate / 3 rad/s (1), holding flag (1), held resource is heavy (1), holding a heavy resource alone (1: nobody else holds it, so it will not move), grip would take hold now (1: holding nothing and the pad touches an undelivered resource), depot position relative to the robot in the robot frame / size (2); for the K = `n_resources_observed` nearest undelivered resources, nearest first: relative positions in the robot frame / size (2K), heavy flags (K), robots other than this one gripping it / 2 (K), present flags (K); for the M = `n_neighbours` nearest robots: relative positions in the robot frame / size (2M), their gripping flags (M), present flags (M). Missing entries are zeros. |
 | State | `Box(-2, 2, (7n + 5R + 2,))`: robot positions / (size/2) (2n), heading cos, sin (2n), velocities / 1.5 (2n), gripping flags (n); resource positions / (size/2) (2R), heavy flags (R), delivered flags (R), number of robots gripping it / 2 (R); depot position / (size/2) (2) |
-| Rewards | per robot and step, the sum of five named terms (`REWARD_TERMS`): **step** `reward_step` (-0.01); **delivery** `reward_delivery` (+5) to each robot gripping a resource at the step its centre enters the depot disc (with `split_among_holders`, divided equally among them) (a resource pushed in with nobody gripping it pays `reward_delivery / n` to every robot in play instead); **coop** `reward_coop` (1 per metre) x the new progress of a heavy resource that this robot and another within `d_coop` (3 m) both hold: how much closer to the depot's edge it got than it has ever been this episode (a record kept whether or not anyone holds it), so holding still, or going back and forth, pays nothing and each metre of its way pays once; **approach** and **carry**: optional potential-based shaping, off by default (`reward_approach`, `reward_carry`, per metre), the step's change of `shaping_potentials()`: with K resources delivered (by anyone), g the arena diagonal and d the farthest a resource can lie beyond the depot's edge, approach = `reward_approach` x (K g + g when holding, else g - the gap from the robot to the reach (radius + 0.28 m pad) of the nearest undelivered resource), carry = `reward_carry` x (K d + d - the held resource's distance beyond the depot edge when holding, else 0). Both are continuous in the motion and only jump on grips, releases and deliveries; a grip (gap ~ 0 to holding) and every delivery never lower them, so the right action is never punished; a release gives back what the grip gave (nothing to farm). Each term is `shaping_discount` x the new potential - the last one (Ng et al.'s F = γΦ' - Φ; the default 1 is the plain change, as navigation's `reward_progress`; set it to the learner's γ, 0.99, so that the optimal policy is unchanged: with 1, a discounting learner values a grip's jump more than the release that gives it back later), so the episode's return discounted by `shaping_discount` telescopes to the potentials' change: in effect (g `reward_approach` + d `reward_carry`) more per delivery, to every robot. With `split_among_holders` (off by default), a held resource's carry potential is divided equally among its holders and the approach potential aims at the nearest resource that still needs a holder (a light one nobody holds, a heavy one held by fewer than two), so piling onto a resource someone already tows earns the team nothing. With shaping on, `reward_approach` = `reward_carry` = 0.5 pays about 0.05 per step of driving straight at a resource or towing one home |
+| Rewards | per robot and step, the sum of five named terms (`REWARD_TERMS`): **step** `reward_step` (-0.01); **delivery** `reward_delivery` (+5) to each robot gripping a resource at the step its centre enters the depot disc (with `split_among_holders`, divided equally among them) (a resource pushed in with nobody gripping it pays `reward_delivery / n` to every robot in play instead); **coop** `reward_coop` (1 per metre) x the new progress of a heavy resource that this robot and another within `d_coop` (3 m) both hold: how much closer to the depot's edge it got than it has ever been this episode (a record kept whether or not anyone holds it), so holding still, or going back and forth, pays nothing and each metre of its way pays once; **approach** and **carry**: optional potential-based shaping, off by default (`reward_approach`, `reward_carry`, per metre), the step's change of `shaping_potentials()`: with K resources delivered (by anyone), g the arena diagonal and d the farthest a resource can lie beyond the depot's edge, approach = `reward_approach` x (K g + g when holding, else g - the gap from the robot to the reach (radius + 0.28 m pad) of the nearest undelivered resource), carry = `reward_carry` x (K d + d - the held resource's distance beyond the depot edge when holding, else 0). Both are continuous in the motion and only jump on grips, releases and deliveries; a grip (gap ~ 0 to holding) and every delivery never lower them, so the right action is never punished; a release gives back what the grip gave (nothing to farm). Each term is `shaping_discount` x the new potential - the last one (Ng et al.'s F = γΦ' - Φ; the default 1 is the plain change, as navigation's `reward_progress`; set it to the learner's γ, 0.99, so that the optimal policy is unchanged: with 1, a discounting learner values a grip's jump more than the release that gives it back later), so the episode's return discounted by `shaping_discount` telescopes to the potentials' change: in effect (g `reward_approach` + d `reward_carry`) more per delivery, to every robot. With `split_among_holders` (off by default), a held resource's carry potential is divided equally among its holders, the approach potential aims at the nearest resource that still needs a hand (a light one nobody holds, a heavy one held by fewer than two; a robot is at the top, g, when none does) and a hold is worth g x min(1, hands needed / holders), so piling onto a resource that has its hands lowers the team's potential (and the joiner's own, unless the nearest free resource is more than g/2 away) and letting go raises it. With shaping on, `reward_approach` = `reward_carry` = 0.5 pays about 0.05 per step of driving straight at a resource or towing one home |
 | Delivery | a delivered resource is released (its hitches switched off) and parked at rest at a storage spot outside the east wall; no body is deleted |
 | Termination | none per robot; the episode ends for everyone on success |
 | Truncation | after `max_steps` (600) env steps |
@@ -240,8 +240,11 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
                        undelivered resource's reach, g when none is left))
             carry    = reward_carry * (K d + (d - held resource's distance beyond the depot
                        edge if holding else 0))
-        With `split_among_holders`, the carry part is divided by the resource's holders and
-        the approach gap is to the nearest resource that still needs a holder.
+        With `split_among_holders`, the carry part is divided by the resource's holders; the
+        approach gap is to the nearest resource that still needs a hand (a light one nobody
+        holds, a heavy one held by fewer than two; 0 when none does), and a hold is worth
+        g x min(1, hands needed / holders), so joining a resource that has its hands lowers
+        the team's potential and letting go of it raises it.
         Gripping (gap ~ 0 -> holding) and every delivery never lower either; only a release
         takes back what the grip gave. The shaping reward is `shaping_discount` x the new
         potential - the last one."""
@@ -254,17 +257,20 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
         holders = self.holders()
         if cfg.reward_approach:
             g = self._approach_span
-            free = ~self.delivered
-            if cfg.split_among_holders:  # only resources that still need a hand
-                free &= holders < np.where(self.heavy, 2, 1)
-            free = np.flatnonzero(free)
-            if len(free):
-                rel = self.resource_positions[free][None, :, :] - self.positions[:, None, :]
-                reach = np.hypot(rel[..., 0], rel[..., 1]) - self.resource_radii[free][None, :] - PAD_REACH
+            split = cfg.split_among_holders
+            need = np.where(self.heavy, 2, 1)  # hands a resource needs to move
+            targets = ~self.delivered & (holders < need) if split else ~self.delivered
+            targets = np.flatnonzero(targets)
+            if len(targets):
+                rel = self.resource_positions[targets][None, :, :] - self.positions[:, None, :]
+                reach = np.hypot(rel[..., 0], rel[..., 1]) - self.resource_radii[targets][None, :] - PAD_REACH
                 gap = np.clip(reach.min(axis=1), 0.0, g)
-            else:
-                gap = np.full(n, g)
-            out[0] = cfg.reward_approach * (K * g + np.where(holding, g, g - gap))
+            else:  # split: nothing needs a hand, so nobody is short of one
+                gap = np.full(n, 0.0 if split else g)
+            held = np.maximum(self.grip, 0)
+            # split: a hold beyond the hands a resource needs is worth only its share
+            hold = g * np.minimum(1.0, need[held] / np.maximum(holders[held], 1)) if split else g
+            out[0] = cfg.reward_approach * (K * g + np.where(holding, hold, g - gap))
         if cfg.reward_carry:
             d = self._carry_span
             held = np.maximum(self.grip, 0)
