@@ -135,7 +135,7 @@ def run_one(args, algo: str, seed: int, folder: Path) -> None:
     import torch
 
     torch.set_num_threads(1)
-    from iso_mj.worlds import make_env
+    from iso_mj.atomic import atomic_write
     from iso_mj.experiment.runner import Callback, train
 
     st = settings(args)
@@ -148,6 +148,7 @@ def run_one(args, algo: str, seed: int, folder: Path) -> None:
             self.episodes.append([r["env_steps"], r["return"], r["success"]])
 
         def on_eval(self, r: dict) -> None:
+            save_episodes(self.episodes)  # at every evaluation, so a stopped run keeps its record
             recent = [e[2] for e in self.episodes[-args.window:] if e[2] is not None]
             train_tsr = float(np.mean(recent)) if recent else float("nan")
             print(f"  [{algo} seed {seed}] step {r['env_steps']:>7} ep {r['episodes']:>5} eval tsr {f2(r['tsr'])} "
@@ -158,17 +159,24 @@ def run_one(args, algo: str, seed: int, folder: Path) -> None:
     def factory(i: int):
         return world_env(args, st)
 
+    episodes_path = folder / "train_episodes.json"
+    t0 = time.time()
+
+    def save_episodes(episodes: list) -> None:
+        with atomic_write(episodes_path, "w") as f:
+            json.dump({"wall_s": time.time() - t0, "episodes": episodes, "columns": ["env_steps", "return", "success"]}, f)
+
     rec = Recorder()
     # --resume: continue a run's checkpoint up to --steps (the runner checks it is the same run)
     resume = args.resume and (folder / "checkpoint.pt").is_file()
-    episodes_path = folder / "train_episodes.json"
     if resume and episodes_path.is_file():
-        rec.episodes = json.loads(episodes_path.read_text())["episodes"]
-    t0 = time.time()
-    summary = train(factory, algo, {**st["run"], "seed": seed}, st["learners"][algo], out=folder,
-                    callbacks=[rec], meta={"world": args.world, "n_agents": args.n}, resume=resume, force=not resume)
-    (folder / "train_episodes.json").write_text(json.dumps({"wall_s": time.time() - t0, "episodes": rec.episodes,
-                                                            "columns": ["env_steps", "return", "success"]}))
+        # the run restarts from its checkpoint (its last evaluation): episodes after it come again
+        evals = [json.loads(line) for line in (folder / "metrics.jsonl").read_text().splitlines() if line.strip()]
+        resumed_at = max((e["env_steps"] for e in evals if "eval" in e), default=0)
+        rec.episodes = [e for e in json.loads(episodes_path.read_text())["episodes"] if e[0] <= resumed_at]
+    train(factory, algo, {**st["run"], "seed": seed}, st["learners"][algo], out=folder,
+          callbacks=[rec], meta={"world": args.world, "n_agents": args.n}, resume=resume, force=not resume)
+    save_episodes(rec.episodes)
 
 
 # ---------------------------------------------------------------------------
