@@ -6,7 +6,7 @@
 ``check_resume`` compares the env (its id and full config), the learner and its config,
 the spec, the run settings that shape the result (RESUME_RUN_KEYS) and the versions
 (iso-mj, the checkpoint format, MuJoCo, torch, numpy), and names the first field that
-differs. The run folder itself (lock, atomic files) is ``run_folder.RunFolder``.
+differs. A config field added to iso-mj after a run was saved counts as its default there. The run folder itself (lock, atomic files) is ``run_folder.RunFolder``.
 """
 
 from __future__ import annotations
