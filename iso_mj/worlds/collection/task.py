@@ -255,6 +255,7 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
         K = float(self.delivered.sum())
         holding = self.grip >= 0
         holders = self.holders()
+        held = np.maximum(self.grip, 0)  # each robot's resource (0 for none: masked by `holding`)
         if cfg.reward_approach:
             g = self._approach_span
             split = cfg.split_among_holders
@@ -267,13 +268,11 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
                 gap = np.clip(reach.min(axis=1), 0.0, g)
             else:  # split: nothing needs a hand, so nobody is short of one
                 gap = np.full(n, 0.0 if split else g)
-            held = np.maximum(self.grip, 0)
             # split: a hold beyond the hands a resource needs is worth only its share
             hold = g * np.minimum(1.0, need[held] / np.maximum(holders[held], 1)) if split else g
             out[0] = cfg.reward_approach * (K * g + np.where(holding, hold, g - gap))
         if cfg.reward_carry:
             d = self._carry_span
-            held = np.maximum(self.grip, 0)
             carried = d - np.minimum(self._depot_gap()[held], d)
             if cfg.split_among_holders:  # a resource's potential is the same however many hold it
                 carried = carried / np.maximum(holders[held], 1)
@@ -331,7 +330,7 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
         return np.stack([c * x + s * y, c * y - s * x], axis=-1)
 
     def _observations(self) -> np.ndarray:
-        n, L, R = self._n, self._layout, self.config.n_resources
+        n, L = self._n, self._layout
         obs = np.zeros((n, L.dim), dtype=np.float32)
         gripping = self.grip >= 0
         obs[:, 0:2] = self.positions
