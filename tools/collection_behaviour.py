@@ -1,0 +1,119 @@
+"""What a trained policy's robots do in collection: a behaviour check, not a benchmark.
+
+    .venv/bin/python tools/collection_behaviour.py results/bench_learning/<run>/collection-easy_n6/mappo/seed_0
+    .venv/bin/python tools/collection_behaviour.py RUN --episodes 10 --sampled --late 100
+
+Plays a run's checkpoint (greedy, or sampled with ``--sampled``) on fresh episodes
+(seeds ``--seed``, ``--seed`` + 1, ...) of the world and config it was trained on, and
+reports, for the steps from ``--late`` on (after the opening rush):
+
+* success, deliveries and the team's return by term, per episode;
+* robots holding nothing: how often they stand still (speed < 0.05 m/s) and their
+  action mix (grip and release with nothing held keep the wheels' last command, so a
+  robot whose last command was stop stays parked);
+* robots holding a resource: how often the resource has more holders than it needs
+  (a light one needs 1 hand, a heavy one 2), how often a heavy one is held alone, and
+  their action mix;
+* grips that join a resource someone already holds, out of all grips.
+
+The figures in the closing notes' behaviour checks come from this tool.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+ACTIONS = ("stop", "forward", "backward", "left", "right", "grip", "release")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run", type=Path, help="a run folder (config.json and checkpoint.pt)")
+    ap.add_argument("--episodes", type=int, default=6)
+    ap.add_argument("--seed", type=int, default=100, help="first episode seed (evaluation uses 100 onwards too)")
+    ap.add_argument("--sampled", action="store_true", help="sample actions instead of the greedy argmax")
+    ap.add_argument("--late", type=int, default=100, help="count steps from this one on")
+    args = ap.parse_args()
+
+    from iso_mj.experiment.checkpoints import load_policy
+    from iso_mj.worlds import make_env
+    from iso_mj.worlds.collection.task import GRIP, RELEASE
+
+    assert ACTIONS[GRIP] == "grip" and ACTIONS[RELEASE] == "release", "ACTIONS must follow the world's action ids"
+
+    config_path, checkpoint = args.run / "config.json", args.run / "checkpoint.pt"
+    for path in (config_path, checkpoint):
+        if not path.is_file():
+            sys.exit(f"{path} not found: give a run folder with config.json and checkpoint.pt")
+    saved = json.loads(config_path.read_text())["env"]
+    if not saved["name"].startswith("collection"):
+        sys.exit(f"{args.run} was trained on {saved['name']}; this tool reads collection runs")
+    env_cfg = {k: v for k, v in saved["config"].items() if k != "seed"}
+    env = make_env("collection", **env_cfg)
+    policy = load_policy(checkpoint, env, explore=args.sampled)
+
+    n_actions = len(ACTIONS)
+    free_mix, held_mix = np.zeros(n_actions), np.zeros(n_actions)
+    free_steps = free_still = held_steps = over_held = heavy_alone = grips = joins = 0
+    successes = delivered = 0
+    for ep in range(args.episodes):
+        obs, _ = env.reset(seed=args.seed + ep)
+        new_episode = True
+        while env.agents:
+            acts = policy.act_dict(obs, env.possible_agents, new_episode=new_episode)
+            new_episode = False
+            live = np.array([a in acts for a in env.possible_agents])
+            a = np.array([acts.get(x, 0) for x in env.possible_agents])
+            grip, holders = env.grip.copy(), env.holders()
+            held = np.maximum(grip, 0)
+            free = live & (grip < 0)
+            holding = live & (grip >= 0)
+            if env.step_count >= args.late:
+                speed = np.linalg.norm(env.velocities, axis=1)
+                free_steps += int(free.sum())
+                free_still += int((free & (speed < 0.05)).sum())
+                np.add.at(free_mix, a[free], 1)
+                np.add.at(held_mix, a[holding], 1)
+                need = np.where(env.heavy[held], 2, 1)
+                held_steps += int(holding.sum())
+                over_held += int((holding & (holders[held] > need)).sum())
+                heavy_alone += int((holding & env.heavy[held] & (holders[held] == 1)).sum())
+            obs, _, _, _, _ = env.step(acts)
+            took = free & (env.grip >= 0) & (a == GRIP)  # grips that took hold this step
+            grips += int(took.sum())
+            joins += int((took & (holders[np.maximum(env.grip, 0)] >= 1)).sum())
+        stats = env.episode_stats
+        successes += int(stats["success"])
+        delivered += int(stats["delivered"])
+        terms = " ".join(f"{k.removeprefix('return_')} {v:.1f}" for k, v in stats.items() if k.startswith("return_"))
+        print(f"episode {ep} (seed {args.seed + ep}): success {int(stats['success'])}, delivered "
+              f"{int(stats['delivered'])}, {env.step_count} steps; return {stats['return']:.1f} ({terms})")
+
+    def share(x: int, of: int) -> str:
+        return f"{x / of:.2f}" if of else "n/a"
+
+    def mix(counts: np.ndarray) -> str:
+        total = counts.sum()
+        return ", ".join(f"{name} {c / total:.2f}" for name, c in zip(ACTIONS, counts) if c) if total else "none"
+
+    mode = "sampled" if args.sampled else "greedy"
+    print(f"\n{mode}, {args.episodes} episodes: TSR {successes / args.episodes:.2f}, "
+          f"{delivered / args.episodes:.1f} of {env_cfg['n_resources']} resources delivered a episode")
+    print(f"from step {args.late} on, robots holding nothing ({free_steps} robot-steps): still {share(free_still, free_steps)}; "
+          f"actions: {mix(free_mix)}")
+    print(f"robots holding a resource ({held_steps} robot-steps): more holders than it needs {share(over_held, held_steps)}, "
+          f"a heavy one alone {share(heavy_alone, held_steps)}; actions: {mix(held_mix)}")
+    print(f"grips onto a resource already held: {joins} of {grips}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
