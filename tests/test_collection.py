@@ -529,3 +529,32 @@ def test_presets_run_from_the_cli():
     result = CliRunner().invoke(app, ["env", "collection-easy", "--agents", "2", "--episodes", "1", "--set", "max_steps=30"])
     assert result.exit_code == 0, result.output
     assert "collection_v1" in result.output
+
+
+@pytest.mark.parametrize("limit", [False, True])
+def test_hands_limit_lets_a_light_resource_take_one_robot(limit):
+    """Two robots grip one light resource in the same step: both hold it without the limit;
+    with `hands_limit` only the first does, the other's grip is a no-op that keeps its wheels
+    on their last command, and its grip-would-take-hold bit is off."""
+    env = make_env("collection", n_agents=3, hands_limit=limit)
+    res = FAR.copy()
+    res[4] = [2.7, 0.0]  # light, between robots 0 (east, facing west) and 1 (west, facing east)
+    env.reset(seed=0)
+    env.set_layout([[3.4, 0.0], [2.0, 0.0], [-6.0, -6.0]], [np.pi, 0.0, 0.0], res)
+    for _ in range(10):
+        touching = env.pad_contacts()[:2, 4]
+        if touching.all():
+            break
+        env.step({"robot_0": STOP if touching[0] else FORWARD, "robot_1": STOP if touching[1] else FORWARD,
+                  "robot_2": STOP})
+    assert env.pad_contacts()[:2, 4].all()
+    wheels = env._motion[1]  # robot 1's last wheel command
+    obs, *_ = env.step({"robot_0": GRIP, "robot_1": GRIP, "robot_2": STOP})
+    assert env.holders()[4] == (1 if limit else 2)
+    assert env.grip[0] == 4 and env.grip[1] == (-1 if limit else 4)
+    if limit:
+        assert obs["robot_1"][10] == 0.0  # touching a resource that takes no more hands
+        assert env._motion[1] == wheels  # the no-op grip left robot 1's wheels on their last command
+        env.step({"robot_0": RELEASE, "robot_1": STOP, "robot_2": STOP})
+        obs, *_ = env.step({"robot_0": STOP, "robot_1": STOP, "robot_2": STOP})
+        assert env.holders()[4] == 0 and obs["robot_1"][10] == float(env.pad_contacts()[1, 4])

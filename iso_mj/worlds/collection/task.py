@@ -8,10 +8,10 @@
 | Robots | `agents/diff_drive.xml`: 4.5 kg box chassis on a free joint, two motor-driven wheels (r = 0.08 m) with floor friction, two frictionless casters, a front `gripper` pad; top speed about 1.5 m/s |
 | Resources | `n_resources` (10) free cylinders `resource_<r>` placed at random each reset; the first `n_heavy` (3) are heavy: `heavy_radius` 0.5 m, `heavy_mass` 8.5 kg, the others `light_radius` 0.2 m, `light_mass` 1 kg. Each stands on four sphere feet (`resource_<r>_foot_<k>`, radius 2 cm, at 0.7 of its radius), the only geoms that touch the floor, with sliding friction `resource_friction` (0.5); the cylinder clears the floor by 5 mm (a sphere-plane contact is one stable point, where a cylinder on a plane rocks between one and three contacts under a push and slips in the gaps) |
 | Actions | `Discrete(7)`: 0 stop, 1 forward, 2 backward (both wheels at `drive_torque`), 3 turn left, 4 turn right (wheels at -/+ `turn_torque`), 5 grip, 6 release. Grip and release leave the wheels on the robot's last motion command (stop at reset), so a grip with nothing in reach, or a release with nothing held, is a no-op that does not stop the robot. `step()` takes one for each robot in `agents`; one for a robot that has left play is ignored, as in PettingZoo's own parallel envs (`iso_mj.envs.base`) |
-| Gripping | one `connect` equality `grip_<i>_<r>` per (robot, resource) pair, inactive in the MJCF: a ball-joint hitch at the robot's axle midpoint (`HITCH`, the point its chassis pitches and turns about), on a `robot_<i>/hitch` body that slides vertically on a soft spring (50 N/m, +-3 cm), so the hitch pulls and steers but neither lifts the load nor unloads the wheels (a rigid vertical link between robots and a resource, each on its own floor contacts, makes them chatter and the wheels slip). Grip (action 5 while holding nothing) switches on the hitch of a resource that the robot's `gripper` pad touches (a MuJoCo contact; the pad has a 3 cm detection margin that exerts no force), anchored at the resource point that lies at the hitch with both at rest on the floor where they are (the robot's position and yaw with the rest height and tilt measured once from the physics at build, the hitch slide at rest, the resource upright); while gripping, the pad folds away (collides with nothing) and the robot turns freely under the hitch, the resource trailing (or, pushed, leading) at a fixed distance; grip while holding is a no-op; release (action 6) switches the hitch off and the pad back on |
+| Gripping | one `connect` equality `grip_<i>_<r>` per (robot, resource) pair, inactive in the MJCF: a ball-joint hitch at the robot's axle midpoint (`HITCH`, the point its chassis pitches and turns about), on a `robot_<i>/hitch` body that slides vertically on a soft spring (50 N/m, +-3 cm), so the hitch pulls and steers but neither lifts the load nor unloads the wheels (a rigid vertical link between robots and a resource, each on its own floor contacts, makes them chatter and the wheels slip). Grip (action 5 while holding nothing) switches on the hitch of a resource that the robot's `gripper` pad touches (a MuJoCo contact; the pad has a 3 cm detection margin that exerts no force), anchored at the resource point that lies at the hitch with both at rest on the floor where they are (the robot's position and yaw with the rest height and tilt measured once from the physics at build, the hitch slide at rest, the resource upright); while gripping, the pad folds away (collides with nothing) and the robot turns freely under the hitch, the resource trailing (or, pushed, leading) at a fixed distance; grip while holding is a no-op, and so, with `hands_limit` (off by default), is a grip onto a resource that already has the hands it needs (a light one 1, a heavy one 2); release (action 6) switches the hitch off and the pad back on |
 | Heavy | the load is sized by forces, with a margin either way: one robot's wheels stall at 2 x `drive_torque` / 0.08 m = 30 N (their floor traction, 1.2 x about 44 N, is higher, so the motors are the limit), a heavy resource's static friction is `resource_friction` x `heavy_mass` x g = 42 N (1.4 x one robot), two robots stall at 60 N (1.4 x the friction). Alone a robot creeps it by millimetres (MuJoCo's soft friction); two robots hitched to it tow it at about 0.25 m/s, each steering itself by turning under its hitch (tests/test_collection.py checks the margins and the distances; alone 0.6 cm against 76 cm together in 3 s on MuJoCo 4.1.0, 0.6 against 64 cm on MuJoCo 3.3.0) |
 | Physics | timestep 0.01 s, `frame_skip` 10, so one env step is 0.1 s |
-| Observation | `Box(-2, 2, (13 + 5K + 4M,))`, float32, clipped, in blocks: own position / (size/2) (2), heading cos, sin (2), velocity / 1.5 m/s (2), yaw rate / 3 rad/s (1), holding flag (1), held resource is heavy (1), holding a heavy resource alone (1: nobody else holds it, so it will not move), grip would take hold now (1: holding nothing and the pad touches an undelivered resource), depot position relative to the robot in the robot frame / size (2); for the K = `n_resources_observed` nearest undelivered resources, nearest first: relative positions in the robot frame / size (2K), heavy flags (K), robots other than this one gripping it / 2 (K), present flags (K); for the M = `n_neighbours` nearest robots: relative positions in the robot frame / size (2M), their gripping flags (M), present flags (M). Missing entries are zeros. |
+| Observation | `Box(-2, 2, (13 + 5K + 4M,))`, float32, clipped, in blocks: own position / (size/2) (2), heading cos, sin (2), velocity / 1.5 m/s (2), yaw rate / 3 rad/s (1), holding flag (1), held resource is heavy (1), holding a heavy resource alone (1: nobody else holds it, so it will not move), grip would take hold now (1: holding nothing and the pad touches an undelivered resource, one that still takes a hand with `hands_limit`), depot position relative to the robot in the robot frame / size (2); for the K = `n_resources_observed` nearest undelivered resources, nearest first: relative positions in the robot frame / size (2K), heavy flags (K), robots other than this one gripping it / 2 (K), present flags (K); for the M = `n_neighbours` nearest robots: relative positions in the robot frame / size (2M), their gripping flags (M), present flags (M). Missing entries are zeros. |
 | State | `Box(-2, 2, (7n + 5R + 2,))`: robot positions / (size/2) (2n), heading cos, sin (2n), velocities / 1.5 (2n), gripping flags (n); resource positions / (size/2) (2R), heavy flags (R), delivered flags (R), number of robots gripping it / 2 (R); depot position / (size/2) (2) |
 | Rewards | per robot and step, the sum of five named terms (`REWARD_TERMS`): **step** `reward_step` (-0.01); **delivery** `reward_delivery` (+5) to each robot gripping a resource at the step its centre enters the depot disc (with `split_among_holders`, divided equally among them) (a resource pushed in with nobody gripping it pays `reward_delivery / n` to every robot in play instead); **coop** `reward_coop` (1 per metre) x the new progress of a heavy resource that this robot and another within `d_coop` (3 m) both hold: how much closer to the depot's edge it got than it has ever been this episode (a record kept whether or not anyone holds it), so holding still, or going back and forth, pays nothing and each metre of its way pays once; **approach** and **carry**: optional potential-based shaping, off by default (`reward_approach`, `reward_carry`, per metre), the step's change of `shaping_potentials()`: with K resources delivered (by anyone), g the arena diagonal and d the farthest a resource can lie beyond the depot's edge, approach = `reward_approach` x (K g + g when holding, else g - the gap from the robot to the reach (radius + 0.28 m pad) of the nearest undelivered resource), carry = `reward_carry` x (K d + d - the held resource's distance beyond the depot edge when holding, else 0). Both are continuous in the motion and only jump on grips, releases and deliveries; a grip (gap ~ 0 to holding) and every delivery never lower them, so the right action is never punished; a release gives back what the grip gave (nothing to farm). Each term is `shaping_discount` x the new potential - the last one (Ng et al.'s F = γΦ' - Φ; the default 1 is the plain change, as navigation's `reward_progress`; set it to the learner's γ, 0.99, so that the optimal policy is unchanged: with 1, a discounting learner values a grip's jump more than the release that gives it back later), so the episode's return discounted by `shaping_discount` telescopes to the potentials' change: in effect (g `reward_approach` + d `reward_carry`) more per delivery, to every robot. With `split_among_holders` (off by default), a held resource's carry potential is divided equally among its holders, the approach potential aims at the nearest resource that still needs a hand (a light one nobody holds, a heavy one held by fewer than two; a robot is at the top, g, when none does) and a hold is worth g x min(1, hands needed / holders), so piling onto a resource that has its hands lowers the team's potential (and the joiner's own, unless the nearest free resource is more than g/2 away) and letting go raises it. With shaping on, `reward_approach` = `reward_carry` = 0.5 pays about 0.05 per step of driving straight at a resource or towing one home |
 | Delivery | a delivered resource is released (its hitches switched off) and parked at rest at a storage spot outside the east wall; no body is deleted |
@@ -168,10 +168,13 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
         gripping = np.flatnonzero((acts == GRIP) & (self.grip < 0))
         if len(gripping) and self.data.ncon:
             touching = self.pad_contacts() & ~self.delivered
+            room = self.hands_free()  # hands each resource still takes (counted down as robots grip)
             for i in gripping:
-                candidates = np.flatnonzero(touching[i])
+                candidates = np.flatnonzero(touching[i] & (room > 0))
                 if len(candidates):
-                    self._hitch(int(i), int(candidates[0]))
+                    r = int(candidates[0])
+                    self._hitch(int(i), r)
+                    room[r] -= 1
         self._ctrl[:] = self._wheel_table[self._motion].ravel()
         return self._ctrl
 
@@ -259,7 +262,7 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
         if cfg.reward_approach:
             g = self._approach_span
             split = cfg.split_among_holders
-            need = np.where(self.heavy, 2, 1)  # hands a resource needs to move
+            need = self.hands_needed()
             targets = ~self.delivered & (holders < need) if split else ~self.delivered
             targets = np.flatnonzero(targets)
             if len(targets):
@@ -283,6 +286,17 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
         """(R,) int: how many robots grip each resource now."""
         held = self.grip[self.grip >= 0]
         return np.bincount(held, minlength=self.config.n_resources)
+
+    def hands_needed(self) -> np.ndarray:
+        """(R,) int: the robots a resource needs to move: 2 for a heavy one, else 1."""
+        return np.where(self.heavy, 2, 1)
+
+    def hands_free(self) -> np.ndarray:
+        """(R,) int: how many more robots may grip each resource: what it still needs with
+        `hands_limit`, else unlimited (a large number)."""
+        if not self.config.hands_limit:
+            return np.full(self.config.n_resources, self._n)
+        return self.hands_needed() - self.holders()
 
     def _deliver(self, arrived: np.ndarray, delivery: np.ndarray, events: dict[str, float]) -> None:
         """Pay for (into `delivery`, per robot), release and park the resources that just
@@ -342,7 +356,8 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
         obs[:, 8] = held_heavy
         holders = self.holders()
         obs[:, 9] = held_heavy & (holders[self.grip] == 1)  # holding a heavy resource alone: it will not move
-        obs[:, 10] = ~gripping & (self.pad_contacts() & ~self.delivered).any(axis=1)  # GRIP would take hold now
+        takes = ~self.delivered & (self.hands_free() > 0)
+        obs[:, 10] = ~gripping & (self.pad_contacts() & takes).any(axis=1)  # GRIP would take hold now
         # One rotation for the depot and every resource offset together.
         targets = np.concatenate([self.depot[None], self.resource_positions])
         rel = self._to_robot_frame(targets[None, :, :] - self.positions[:, None, :])
