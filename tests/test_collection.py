@@ -427,13 +427,12 @@ def test_shaping_is_potential_based_over_an_episode(discount, split):
     np.testing.assert_allclose(total["carry"], discount**t * end[1] - start[1], atol=1e-9)
 
 
-def test_split_among_holders_pays_a_team_the_same_however_many_hold_a_resource():
-    """Two robots on one light resource: each gets half its carry potential and half its
-    delivery, and a third robot's approach potential aims past it at a resource still free."""
-    env = make_env("collection", n_agents=3, reward_approach=0.5, reward_carry=0.5, split_among_holders=True)
-    cfg = env.config
+def _two_robots_at_light_resource(env) -> None:
+    """Reset a 3-robot env with light resource 4 at (2.7, 0), 0.7 m beyond the depot's edge,
+    between robots 0 (east, facing west) and 1 (west, facing east), robot 2 far away; drive
+    robots 0 and 1 forward until both pads touch it."""
     res = FAR.copy()
-    res[4] = [2.7, 0.0]  # light, 0.7 m beyond the depot's edge, between robots 0 (east) and 1 (west)
+    res[4] = [2.7, 0.0]
     env.reset(seed=0)
     env.set_layout([[3.4, 0.0], [2.0, 0.0], [-6.0, -6.0]], [np.pi, 0.0, 0.0], res)
     for _ in range(10):
@@ -442,6 +441,14 @@ def test_split_among_holders_pays_a_team_the_same_however_many_hold_a_resource()
             break
         env.step({"robot_0": STOP if touching[0] else FORWARD, "robot_1": STOP if touching[1] else FORWARD,
                   "robot_2": STOP})
+
+
+def test_split_among_holders_pays_a_team_the_same_however_many_hold_a_resource():
+    """Two robots on one light resource: each gets half its carry potential and half its
+    delivery, and a third robot's approach potential aims past it at a resource still free."""
+    env = make_env("collection", n_agents=3, reward_approach=0.5, reward_carry=0.5, split_among_holders=True)
+    cfg = env.config
+    _two_robots_at_light_resource(env)
     env.step({"robot_0": GRIP, "robot_1": GRIP, "robot_2": STOP})
     assert (env.grip[:2] == 4).all() and env.holders()[4] == 2
     gap = np.linalg.norm(env.resource_positions[4]) - cfg.depot_radius
@@ -537,16 +544,7 @@ def test_hands_limit_lets_a_light_resource_take_one_robot(limit):
     with `hands_limit` only the first does, the other's grip is a no-op that keeps its wheels
     on their last command, and its grip-would-take-hold bit is off."""
     env = make_env("collection", n_agents=3, hands_limit=limit)
-    res = FAR.copy()
-    res[4] = [2.7, 0.0]  # light, between robots 0 (east, facing west) and 1 (west, facing east)
-    env.reset(seed=0)
-    env.set_layout([[3.4, 0.0], [2.0, 0.0], [-6.0, -6.0]], [np.pi, 0.0, 0.0], res)
-    for _ in range(10):
-        touching = env.pad_contacts()[:2, 4]
-        if touching.all():
-            break
-        env.step({"robot_0": STOP if touching[0] else FORWARD, "robot_1": STOP if touching[1] else FORWARD,
-                  "robot_2": STOP})
+    _two_robots_at_light_resource(env)
     assert env.pad_contacts()[:2, 4].all()
     wheels = env._motion[1]  # robot 1's last wheel command
     obs, *_ = env.step({"robot_0": GRIP, "robot_1": GRIP, "robot_2": STOP})

@@ -82,7 +82,7 @@ def main() -> int:
                 free_still += int((free & (speed < 0.05)).sum())
                 np.add.at(free_mix, a[free], 1)
                 np.add.at(held_mix, a[holding], 1)
-                need = np.where(env.heavy[held], 2, 1)
+                need = env.hands_needed()[held]
                 held_steps += int(holding.sum())
                 over_held += int((holding & (holders[held] > need)).sum())
                 heavy_alone += int((holding & env.heavy[held] & (holders[held] == 1)).sum())
