@@ -230,7 +230,9 @@ def cost(args) -> dict:
                "updates": len(times["update"]), "update_ms": 1e3 * float(np.mean(times["update"])) if times["update"] else None}
         if times["update"]:
             row["update_us_per_env_step"] = 1e6 * float(np.sum(times["update"])) / summary["env_steps"]
-        if hasattr(learner, "_actor_in") and "obs" in probe:
+        # The actor micro-benchmark feeds one robot's input: MAPPO's and IPPO's actor, not
+        # MAT's decoder (which reads the whole team) nor the Q networks.
+        if algo in ("mappo", "ippo") and "obs" in probe:
             with torch.no_grad():
                 x = learner._actor_in(torch.as_tensor(probe["obs"]))
                 for _ in range(100):
