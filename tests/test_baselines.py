@@ -245,6 +245,28 @@ def test_coma_baseline_is_the_expectation_of_q_over_the_agents_own_actions():
     assert q_taken[0].tolist() == [4.0, 6.0] and adv[0].tolist() == pytest.approx([4.0 - 1.6, 6.0 - 1.5])
 
 
+def test_coma_acts_and_learns_on_the_epsilon_floored_policy_and_the_floor_anneals():
+    spec = EnvSpec(2, 4, 4, gymnasium.spaces.Discrete(3))
+    coma = make_learner("coma", spec, {"rnn_hidden": 8, "critic_hidden": [16], "epsilon_start": 0.5,
+                                       "epsilon_finish": 0.01, "epsilon_anneal_steps": 100}, seed=0)
+    logits = torch.tensor([[[50.0, 0.0, 0.0], [0.0, 0.0, 50.0]]])  # softmax all but one-hot
+    assert coma._policy(logits)[0, 0].tolist() == pytest.approx([0.5 + 0.5 / 3, 0.5 / 3, 0.5 / 3])
+    counts = np.bincount(coma._sample(logits.expand(500, 2, 3)).numpy()[:, 0], minlength=3)
+    assert counts[1] > 50 and counts[2] > 50  # a third of the floor's mass each: ~83 of 500
+    batch = Transition(obs=np.zeros((2, 2, 4), np.float32), state=np.zeros((2, 4), np.float32),
+                       actions=np.zeros((2, 2), np.int64), rewards=np.zeros((2, 2), np.float32),
+                       next_obs=np.zeros((2, 2, 4), np.float32), next_state=np.zeros((2, 4), np.float32),
+                       masks=np.ones((2, 2), bool), next_masks=np.ones((2, 2), bool), terminated=np.zeros((2, 2), bool),
+                       truncated=np.zeros(2, bool), labels=np.full((2, 2), -1), carry=None)
+    for _ in range(60):  # 120 env steps (2 worlds), past the 100-step anneal, short of a rollout (128)
+        coma.observe(batch)
+    assert coma.env_steps == 120
+    assert coma._policy(logits)[0, 0].tolist() == pytest.approx([0.99 + 0.01 / 3, 0.01 / 3, 0.01 / 3])
+    restored = make_learner("coma", spec, {"rnn_hidden": 8, "critic_hidden": [16], "epsilon_anneal_steps": 100}, seed=1)
+    restored.load_state_dict(coma.state_dict())
+    assert restored.env_steps == 120  # a resumed run keeps its place on the anneal
+
+
 def test_coma_critic_row_i_varies_the_own_action_with_the_others_fixed():
     torch.manual_seed(0)
     N, d, S, A = 3, 4, 5, 3

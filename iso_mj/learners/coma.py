@@ -3,7 +3,9 @@ the shared learner interface.  On-policy: it learns from its own rollouts only.
 
 * Actor (Section 4): one recurrent policy pi(u_i | tau_i) shared by the agents (GRU hidden
   64, Table 6; a one-hot agent id in its input; ``offpolicy.AgentRNN``).  Acting samples
-  from it, evaluation takes its argmax.
+  from it with pymarl's epsilon floor, (1 - eps) pi + eps / |A|, eps annealed 0.5 -> 0.01
+  over 100k env steps (its ``multinomial`` selector); the actor loss reads the same floored
+  policy, as pymarl's does.  Evaluation takes the argmax.
 * Centralised critic (Section 4, "Efficient critic representation"): for agent i it reads
   [s, o_i, u^{-i} one-hot (its own slot zeroed), presence flags, agent id] and outputs
   Q(s, (u^{-i}, u'_i)) for every own action u'_i in one pass.
@@ -17,7 +19,11 @@ the shared learner interface.  On-policy: it learns from its own rollouts only.
   limit, rollout end, checkpoint) the next joint action is sampled from the current policy
   at next_obs (as pymarl stores the actions chosen in the last state).
 * Rollouts: ``rollout_len`` steps of every world, then one update (one pass of critic
-  minibatches, then one actor step), then the rollout is dropped.
+  minibatches, then one actor step), then the rollout is dropped.  The critic takes one
+  step per 8 samples, as pymarl's does (one step per time step of its batch of 8 episodes):
+  with 256 samples a step (our first default) it took 4 steps per 1024-step rollout, its
+  TD loss on navigation stayed at 5-13 to 1M steps, and the actor's entropy fell to ~0.1
+  on that unfitted critic (results/bench_learning/baselines_1M_coma_mb256/).
 
 The team reward is the sum of the agents' rewards; agent i's return bootstraps while it is
 in play.  Optimisers: RMSprop (alpha 0.99, eps 1e-5), lr 5e-4 for both (pymarl).
@@ -37,6 +43,7 @@ from iso_mj.learners.base import ActOutput, EnvSpec, Learner, LearnerConfig, Tra
 from iso_mj.learners.offpolicy import (
     AgentRNN,
     EpisodeTracker,
+    EpsilonSchedule,
     StepBuffer,
     check_finite,
     hard_update,
@@ -60,9 +67,13 @@ class COMAConfig(LearnerConfig):
     td_lambda: float = Field(0.8, ge=0, le=1, description="TD(lambda) of the critic targets (pymarl).")
     entropy_coef: float = Field(1e-3, ge=0, description="Entropy bonus of the actor (Table 6).")
     rollout_len: int = Field(128, ge=2, description="Steps of every world per update. Ours (pymarl: 8 whole episodes).")
-    critic_minibatch: int = Field(256, ge=1, description="Samples (world steps) per critic step; one pass per rollout. Ours.")
+    critic_minibatch: int = Field(8, ge=1, description="Samples (world steps) per critic step; one pass per rollout "
+                                  "(pymarl: one step per time step of 8 episodes).")
     target_update_every: int = Field(200, ge=1, description="Critic steps between hard target copies (pymarl).")
     grad_clip: float = Field(10.0, gt=0, description="Max gradient norm (pymarl).")
+    epsilon_start: float = Field(0.5, ge=0, le=1, description="Epsilon floor of the acting policy at the start (pymarl).")
+    epsilon_finish: float = Field(0.01, ge=0, le=1, description="Epsilon floor after the anneal (pymarl).")
+    epsilon_anneal_steps: int = Field(100_000, ge=0, description="Env steps of the linear floor anneal (pymarl).")
 
 
 def counterfactual_advantage(q_all: Tensor, pi: Tensor, actions: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -118,7 +129,8 @@ class COMA(Learner):
         self.critic_opt = torch.optim.RMSprop(self.critic.parameters(), lr=c.lr_critic, alpha=0.99, eps=1e-5)
         self.buffer = StepBuffer(spec, steps=c.rollout_len, carry_dim=self.H)
         self.tracker = EpisodeTracker()
-        self.n_updates = self.critic_steps = 0
+        self.n_updates = self.critic_steps = self.env_steps = 0
+        self.epsilon = EpsilonSchedule(c.epsilon_start, c.epsilon_finish, c.epsilon_anneal_steps)
 
     # ------------------------------------------------------------------ acting
 
@@ -129,8 +141,13 @@ class COMA(Learner):
         self.tracker.note_reset(rows)
         return super().reset_carry(carry, rows)
 
+    def _policy(self, logits: Tensor) -> Tensor:
+        """The acting policy: softmax with pymarl's epsilon floor at the current env step."""
+        eps = self.epsilon(self.env_steps)
+        return (1.0 - eps) * torch.softmax(logits, -1) + eps / self.A
+
     def _sample(self, logits: Tensor) -> Tensor:
-        flat = torch.softmax(logits, -1).reshape(-1, self.A)
+        flat = self._policy(logits).reshape(-1, self.A)
         return torch.multinomial(flat, 1, generator=self.torch_gen).view(logits.shape[:-1])
 
     @torch.no_grad()
@@ -150,6 +167,7 @@ class COMA(Learner):
         carry = batch.carry if batch.carry is not None else np.zeros((B, self.N, self.H), np.float32)
         rows["carry"] = carry.astype(np.float16)
         self.buffer.add(rows)
+        self.env_steps += B
 
     # ------------------------------------------------------------------ learning
 
@@ -218,8 +236,8 @@ class COMA(Learner):
         # ---- actor: counterfactual advantages (Eq. 4)
         with torch.no_grad():
             q_all = self.critic(b["state"], b["obs"], u, mask)
-        logp = torch.log_softmax(logits, -1)
-        pi = logp.exp()
+        pi = self._policy(logits)
+        logp = pi.log()
         _, baseline, adv = counterfactual_advantage(q_all, pi.detach(), acts)
         logp_taken = logp.gather(-1, acts[..., None]).squeeze(-1)
         entropy = -(pi * logp).sum(-1)
@@ -231,7 +249,8 @@ class COMA(Learner):
         self.actor_opt.step()
         return {"losses/critic": float(np.mean(closs)), "losses/actor": float(l_actor.detach()),
                 "actor/entropy": float(masked_mean(entropy.detach(), mask)),
-                "actor/advantage": float(masked_mean(adv, mask)), "train/grad_norm": float(gn)}
+                "actor/advantage": float(masked_mean(adv, mask)), "train/grad_norm": float(gn),
+                "train/epsilon": self.epsilon(self.env_steps)}
 
     # ------------------------------------------------------------------ state
 
@@ -243,7 +262,7 @@ class COMA(Learner):
                 "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
                 "buffer": self.buffer.state_dict(), "tracker": self.tracker.state_dict(),
                 "np_rng": self.np_rng.bit_generator.state, "torch_gen": self.torch_gen.get_state(),
-                "n_updates": self.n_updates, "critic_steps": self.critic_steps}
+                "n_updates": self.n_updates, "critic_steps": self.critic_steps, "env_steps": self.env_steps}
 
     def load_state_dict(self, state: dict) -> None:
         for k, m in self._modules().items():
@@ -256,3 +275,4 @@ class COMA(Learner):
         self.np_rng.bit_generator.state = state["np_rng"]
         self.torch_gen.set_state(state["torch_gen"])
         self.n_updates, self.critic_steps = int(state["n_updates"]), int(state["critic_steps"])
+        self.env_steps = int(state.get("env_steps", 0))  # absent in checkpoints before the epsilon floor
