@@ -307,6 +307,7 @@ def aggregate(runs: dict[int, dict], steps: int) -> dict:
     sampled = [r["final_tsr_sampled"] for r in runs.values() if r["final_tsr_sampled"] is not None]
     return {
         "seeds": sorted(runs),
+        "steps_to_threshold_per_seed": [runs[s]["steps_to_threshold"] for s in sorted(runs)],
         "passed": [s for s, r in runs.items() if r["steps_to_threshold"] is not None and r["steps_to_threshold"] <= steps],
         "passed_sampled": [s for s, r in runs.items()
                            if r["steps_to_threshold_sampled"] is not None and r["steps_to_threshold_sampled"] <= steps],
@@ -324,9 +325,10 @@ def aggregate(runs: dict[int, dict], steps: int) -> dict:
     }
 
 
-def comparison_table(world: str, agg: dict) -> str:
+def comparison_table(world: str, agg: dict, threshold: float = THRESHOLD) -> str:
     """Markdown: each learner's greedy and sampled TSR, ACR and CE (mean [95% t interval] over
-    its seeds; TSR and CE in %) with the paper's Table 7 figures for the world beside them."""
+    its seeds; TSR and CE in %), the seeds whose greedy TSR reached `threshold` and the first
+    evaluation at which each did, with the paper's Table 7 figures for the world beside them."""
     from iso_mj.experiment.paper_tables import TABLE7_NOTE, table7_row
 
     def cell(mean, ci, scale=1.0, digits=1):
@@ -338,15 +340,23 @@ def comparison_table(world: str, agg: dict) -> str:
     def paper(row, key):
         return "" if row is None else f"{row[key][0]} ± {row[key][1]}"
 
-    lines = ["| learner | seeds | TSR % (greedy) | TSR % (sampled) | ACR | CE % | paper TSR % | paper ACR | paper CE % |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    def reached(a):
+        hits = a.get("steps_to_threshold_per_seed")
+        if hits is None:
+            return "n/a"
+        firsts = ", ".join("never" if h is None else f"{h / 1000:.0f}k" for h in hits)
+        return f"{sum(h is not None for h in hits)}/{len(hits)} ({firsts})"
+
+    lines = [f"| learner | seeds | TSR % (greedy) | TSR % (sampled) | ACR | CE % | greedy TSR >= {threshold} (first at) "
+             "| paper TSR % | paper ACR | paper CE % |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for algo, a in agg.items():
         row = table7_row(world, algo)
         lines.append(
             f"| {algo} | {len(a['seeds'])} | {cell(a['final_tsr_mean'], a['final_tsr_ci95'], 100)} "
             f"| {cell(a['final_tsr_sampled_mean'], a['final_tsr_sampled_ci95'], 100)} "
             f"| {cell(a['final_acr_mean'], a['final_acr_ci95'])} | {cell(a.get('ce'), a.get('ce_ci95'), 100)} "
-            f"| {paper(row, 'tsr')} | {paper(row, 'acr')} | {paper(row, 'ce')} |")
+            f"| {reached(a)} | {paper(row, 'tsr')} | {paper(row, 'acr')} | {paper(row, 'ce')} |")
     return "\n".join(lines) + f"\n\nIntervals: Student's t over seeds. Paper columns: {TABLE7_NOTE}."
 
 
@@ -502,7 +512,7 @@ def main() -> int:
             a["ce_ci95"] = interval(ces)  # None without R_indep: every per-seed CE is None
             print(f"{algo:>9}  CE against R_indep {r_indep}: {a['ce']}")
 
-    table = comparison_table(args.world, agg)
+    table = comparison_table(args.world, agg, args.threshold)
     print("\n" + table)
     (base / "comparison.md").write_text(
         f"# {args.world} n = {args.n}, {args.steps:,} env steps, seeds {args.seeds}\n\n{table}\n")
