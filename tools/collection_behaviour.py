@@ -8,12 +8,13 @@ Plays a run's checkpoint (greedy, or sampled with ``--sampled``) on fresh episod
 reports, for the steps from ``--late`` on (after the opening rush):
 
 * success, deliveries and the team's return by term, per episode;
-* robots holding nothing: how often they stand still (speed < 0.05 m/s) and their
-  action mix (grip and release with nothing held keep the wheels' last command, so a
-  robot whose last command was stop stays parked);
-* robots holding a resource: how often the resource has more holders than it needs
-  (a light one needs 1 hand, a heavy one 2), how often a heavy one is held alone, and
-  their action mix;
+* robots holding nothing: how often they stand still (speed < 0.05 m/s), how often that
+  is next to another robot (centres within ``CROWD`` m: a jam) or alone while a resource
+  still needs a hand (parked), and their action mix (grip and release with nothing held
+  keep the wheels' last command, so a robot whose last command was stop stays parked);
+* robots holding a resource: how often they stand still, and how often next to another
+  robot; how often the resource has more holders than it needs (a light one needs 1 hand,
+  a heavy one 2), how often a heavy one is held alone, and their action mix;
 * grips that join a resource someone already holds, out of all grips.
 
 The figures in the closing notes' behaviour checks come from this tool.
@@ -32,13 +33,15 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 ACTIONS = ("stop", "forward", "backward", "left", "right", "grip", "release")
+STILL = 0.05  # m/s: a robot slower than this stands still
+CROWD = 0.7  # m between robot centres (chassis radius 0.3 each): in each other's way
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run", type=Path, help="a run folder (config.json and checkpoint.pt)")
     ap.add_argument("--episodes", type=int, default=6)
-    ap.add_argument("--seed", type=int, default=100, help="first episode seed (evaluation uses 100 onwards too)")
+    ap.add_argument("--seed", type=int, default=100, help="first episode seed (training evaluations draw their own from the run seed)")
     ap.add_argument("--sampled", action="store_true", help="sample actions instead of the greedy argmax")
     ap.add_argument("--late", type=int, default=100, help="count steps from this one on")
     args = ap.parse_args()
@@ -62,7 +65,8 @@ def main() -> int:
 
     n_actions = len(ACTIONS)
     free_mix, held_mix = np.zeros(n_actions), np.zeros(n_actions)
-    free_steps = free_still = held_steps = over_held = heavy_alone = grips = joins = 0
+    free_steps = free_still = free_jammed = free_parked = held_steps = held_still = held_jammed = 0
+    over_held = heavy_alone = grips = joins = 0
     successes = delivered = 0
     for ep in range(args.episodes):
         obs, _ = env.reset(seed=args.seed + ep)
@@ -77,9 +81,17 @@ def main() -> int:
             free = live & (grip < 0)
             holding = live & (grip >= 0)
             if env.step_count >= args.late:
-                speed = np.linalg.norm(env.velocities, axis=1)
+                still = np.linalg.norm(env.velocities, axis=1) < STILL
+                gaps = np.linalg.norm(env.positions[:, None] - env.positions[None], axis=2)
+                np.fill_diagonal(gaps, np.inf)
+                crowded = (gaps < CROWD).any(axis=1)
+                wanted = bool((~env.delivered & (env.hands_free() > 0)).any())  # a resource still needs a hand
                 free_steps += int(free.sum())
-                free_still += int((free & (speed < 0.05)).sum())
+                free_still += int((free & still).sum())
+                free_jammed += int((free & still & crowded).sum())
+                free_parked += int((free & still & ~crowded).sum()) if wanted else 0
+                held_still += int((holding & still).sum())
+                held_jammed += int((holding & still & crowded).sum())
                 np.add.at(free_mix, a[free], 1)
                 np.add.at(held_mix, a[holding], 1)
                 need = env.hands_needed()[held]
@@ -107,9 +119,11 @@ def main() -> int:
     mode = "sampled" if args.sampled else "greedy"
     print(f"\n{mode}, {args.episodes} episodes: TSR {successes / args.episodes:.2f}, "
           f"{delivered / args.episodes:.1f} of {env_cfg['n_resources']} resources delivered a episode")
-    print(f"from step {args.late} on, robots holding nothing ({free_steps} robot-steps): still {share(free_still, free_steps)}; "
-          f"actions: {mix(free_mix)}")
-    print(f"robots holding a resource ({held_steps} robot-steps): more holders than it needs {share(over_held, held_steps)}, "
+    print(f"from step {args.late} on, robots holding nothing ({free_steps} robot-steps): still {share(free_still, free_steps)} "
+          f"(jammed, another robot within {CROWD} m: {share(free_jammed, free_steps)}; parked alone while a resource needs "
+          f"a hand: {share(free_parked, free_steps)}); actions: {mix(free_mix)}")
+    print(f"robots holding a resource ({held_steps} robot-steps): still {share(held_still, held_steps)} (jammed "
+          f"{share(held_jammed, held_steps)}), more holders than it needs {share(over_held, held_steps)}, "
           f"a heavy one alone {share(heavy_alone, held_steps)}; actions: {mix(held_mix)}")
     print(f"grips onto a resource already held: {joins} of {grips}")
     return 0
