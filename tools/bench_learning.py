@@ -340,12 +340,9 @@ def comparison_table(world: str, agg: dict, threshold: float = THRESHOLD) -> str
     def paper(row, key):
         return "" if row is None else f"{row[key][0]} ± {row[key][1]}"
 
-    def reached(a):
-        hits = a.get("steps_to_threshold_per_seed")
-        if hits is None:
-            return "n/a"
-        firsts = ", ".join("never" if h is None else f"{h / 1000:.0f}k" for h in hits)
-        return f"{sum(h is not None for h in hits)}/{len(hits)} ({firsts})"
+    def reached(a):  # counted as `passed` is (within the budget), so the table and the printout agree
+        firsts = ", ".join("never" if h is None else f"{h / 1000:.0f}k" for h in a["steps_to_threshold_per_seed"])
+        return f"{len(a['passed'])}/{len(a['seeds'])} ({firsts})"
 
     lines = [f"| learner | seeds | TSR % (greedy) | TSR % (sampled) | ACR | CE % | greedy TSR >= {threshold} (first at) "
              "| paper TSR % | paper ACR | paper CE % |",

@@ -36,7 +36,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run", type=Path, help="a COMA run folder (config.json and checkpoint.pt)")
     ap.add_argument("--episodes", type=int, default=10)
-    ap.add_argument("--seed", type=int, default=500, help="first episode seed (away from evaluation's 100 onwards)")
+    ap.add_argument("--seed", type=int, default=500, help="first episode seed (training evaluations draw their own from the run seed)")
     args = ap.parse_args()
 
     import torch
@@ -53,8 +53,8 @@ def main() -> int:
     if saved["learner"] != "coma":
         sys.exit(f"{args.run} is a {saved['learner']} run; this tool reads COMA's critic")
     learner = learner_from_checkpoint(load_checkpoint(checkpoint))
-    world = saved["env"]["name"].rsplit("_v", 1)[0]
-    env = make_env(world, **{k: v for k, v in saved["env"]["config"].items() if k != "seed"})
+    # the versioned id (navigation_v0): make_env refuses a world whose version has moved on
+    env = make_env(saved["env"]["name"], **{k: v for k, v in saved["env"]["config"].items() if k != "seed"})
     agents = env.possible_agents
     start = int(env.action_space(agents[0]).start)
     blank = np.zeros(env.observation_space(agents[0]).shape, np.float32)
