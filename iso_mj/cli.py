@@ -124,12 +124,18 @@ _WORLD_DEFAULT = "the world's own: its config, then scenarios/<world>.yaml"
 _AGENTS = dict(only=("n_agents",), names={"n_agents": ("--agents", "-n")}, defaults={"n_agents": _WORLD_DEFAULT})
 
 
+def _sampled_option() -> Any:
+    return typer.Option(False, "--sampled", help="A checkpoint policy samples its actions (as in training) "
+                                                  "instead of taking the greedy ones (as in evaluation).")
+
+
 @app.command("env")
 @model_options(WorldConfig, param="world_options", **_AGENTS)
 def env_command(
     world: str = typer.Argument(..., help="navigation | collection | defense"),
     episodes: int = typer.Option(5, "--episodes", "-e", min=1, help="Episodes to run."),
     policy: str = typer.Option("heuristic", "--policy", "-p", help="heuristic | random | noisy[:EPS] | checkpoint path"),
+    sampled: bool = _sampled_option(),
     seed: int = typer.Option(0, "--seed", help="Seed of the first episode (episode k uses seed + k)."),
     overrides: list[str] = typer.Option(None, "--set", help="Config override key=value (repeatable)."),
     num_envs: int = typer.Option(1, "--num-envs", min=1, help="Worlds stepped together (results do not depend on it)."),
@@ -145,15 +151,15 @@ def env_command(
     try:
         config = {**(world_options or {}), **parse_overrides(overrides)}
         env = make_env(world, seed=seed, **config)
-        act = resolve_policy(policy, env)
+        act = resolve_policy(policy, env, explore=sampled)
     except (ConfigError, ValueError) as error:
         _fail(error)
 
     agents = len(env.possible_agents)
     worlds = env if num_envs == 1 else (lambda i: env if i == 0 else make_env(world, seed=seed, **config))
     with Progress(
-        TextColumn(f"{env.name} n={agents} {policy}"), BarColumn(), MofNCompleteColumn(),
-        TextColumn("episodes"), TimeElapsedColumn(), console=console, transient=True,
+        TextColumn(f"{env.name} n={agents} {policy}{' (sampled)' if sampled else ''}"), BarColumn(),
+        MofNCompleteColumn(), TextColumn("episodes"), TimeElapsedColumn(), console=console, transient=True,
     ) as progress:
         task = progress.add_task("episodes", total=episodes)
         summary = run_episodes(
@@ -161,7 +167,8 @@ def env_command(
             num_envs=num_envs, threads=threads,
         )
     table = Table(
-        title=f"{env.name}, {agents} robots, {policy} policy, {episodes} episodes (seeds {seed}..{seed + episodes - 1})",
+        title=f"{env.name}, {agents} robots, {policy} policy{' (sampled)' if sampled else ''}, {episodes} episodes "
+              f"(seeds {seed}..{seed + episodes - 1})",
         caption="world events (collisions, deliveries, interceptions, ...) are means per episode",
     )
     # The world's own episode counts (collisions, deliveries, interceptions, ...) per episode.
@@ -542,6 +549,7 @@ def ablate_command(
 def record_command(
     scenario: str = typer.Option("navigation", "--scenario", "-s", help="World: navigation (and any world in the registry)."),
     policy: str = typer.Option("heuristic", "--policy", "-p", help="heuristic | random | noisy[:EPS] | PATH to a training checkpoint"),
+    sampled: bool = _sampled_option(),
     episodes: int = typer.Option(2, "--episodes", "-e", min=1, help="Episodes to record."),
     seed: int = typer.Option(0, "--seed", help="Seed of the first episode (episode k uses seed + k)."),
     out: str | None = typer.Option(None, "--out", "-o", help="The .rrd replay to write (its folder must exist); replay.rrd unless only --video is given."),
@@ -571,7 +579,7 @@ def record_command(
     try:
         env = make_env(scenario, seed=seed, render_mode="rgb_array" if render else None,
                        **{**(world_options or {}), **parse_overrides(overrides)})
-        act = resolve_policy(policy, env)
+        act = resolve_policy(policy, env, explore=sampled)
         if render:
             env.render()  # no OpenGL back end fails here (RenderError), before any file is made
             from iso_mj.viz.video import VideoFrames, VideoWriter, record_video
@@ -590,7 +598,8 @@ def record_command(
             more = [VideoFrames(writer, env)] if writer is not None else []
             stats = record_episodes(recorder, env, act, episodes, seed, subscribers=more)
     success = sum(s.get("success", 0.0) for s in stats)
-    what = f"{env.name}, {len(env.possible_agents)} robots, {policy} policy, {episodes} episodes, {success:.0f} successful"
+    what = (f"{env.name}, {len(env.possible_agents)} robots, {policy} policy{' (sampled)' if sampled else ''}, "
+            f"{episodes} episodes, {success:.0f} successful")
     if recorder is not None:
         console.print(f"wrote {recorder.path} ({what}, {recorder.step} env steps{', camera images' if camera else ''})")
         console.print(f"open it with: iso-mj replay {recorder.path}   (or: rerun {recorder.path} on a machine with a display)")
@@ -668,19 +677,31 @@ def algos_command(
             table.add_row(field, default, info.description or "")
         console.print(table)
         return
-    table = Table(title="learners (iso-mj train --algo NAME; iso-mj algos NAME for every setting)")
+    # The defaults need a wide terminal; in a narrow one they would squeeze every column to
+    # nothing, so the table keeps the flags and points at ``iso-mj algos NAME`` instead.
+    from iso_mj.experiment.adapt import DISCRETE_DIRECTIONS
+
+    wide = console.width >= 120
+    table = Table(title="learners (iso-mj train --algo NAME; iso-mj algos NAME for every setting)",
+                  caption=f"Box 'discretised': the runner wraps Box worlds in DiscretiseActions({DISCRETE_DIRECTIONS}), "
+                                  "stay and 8 compass directions."
+                          + ("" if wide else " Widen the terminal to 120 columns for the defaults."))
     for col in ("learner", "Discrete", "Box", "on-policy", "central critic"):
         table.add_column(col, no_wrap=True)
-    table.add_column("defaults", overflow="fold", ratio=1)  # the long column folds; the flags stay readable
+    if wide:
+        table.add_column("defaults", overflow="fold", ratio=1)  # the long column folds; the flags stay readable
     yes = lambda flag: "yes" if flag else "-"  # noqa: E731
     for key, entry in learners.items():
         cls = entry.cls
-        box = "yes" if cls.continuous_actions else ("via DiscretiseActions(9)" if cls.discrete_actions else "-")
-        defaults = ", ".join(f"{f}={_fmt_default(i.get_default(call_default_factory=True))}"
-                             for f, i in entry.config_cls.model_fields.items() if i.default is not PydanticUndefined)
-        table.add_row(key, yes(cls.discrete_actions), box, yes(cls.on_policy), yes(cls.centralised_critic), defaults or "-")
+        box = "yes" if cls.continuous_actions else ("discretised" if cls.discrete_actions else "-")
+        row = [key, yes(cls.discrete_actions), box, yes(cls.on_policy), yes(cls.centralised_critic)]
+        if wide:
+            row.append(", ".join(f"{f}={_fmt_default(i.get_default(call_default_factory=True))}"
+                                 for f, i in entry.config_cls.model_fields.items() if i.default is not PydanticUndefined)
+                       or "-")
+        table.add_row(*row)
     for key, why in sorted(broken.items()):
-        table.add_row(key, "?", "?", "?", "?", f"does not import: {why}")
+        table.add_row(key, "?", "?", "?", "?", *([f"does not import: {why}"] if wide else []))
     console.print(table)
 
 

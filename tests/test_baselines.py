@@ -108,7 +108,12 @@ def test_cli_algos_lists_every_learner_with_capabilities_and_defaults():
     assert result.exit_code == 0, result.output
     for name in (*BASELINES, "iso_magcg", "random"):
         assert name in result.output
-    assert "via DiscretiseActions" in result.output and "lr=0.0005" in result.output
+    assert "DiscretiseActions(9)" in result.output and "lr=0.0005" in result.output
+    for name in ("qmix", "qtran", "coma", "roma"):  # value-based: Box worlds through the wrapper
+        assert next(line for line in result.output.splitlines() if f" {name} " in line).count("discretised") == 1
+    narrow = cli.invoke(app, ["algos"], env={"COLUMNS": "80"})  # the flags stay whole; the defaults move out
+    assert narrow.exit_code == 0 and "central critic" in narrow.output and "lr=0.0005" not in narrow.output
+    assert all(len(line) <= 80 for line in narrow.output.splitlines())
     detail = cli.invoke(app, ["algos", "qtran"], env={"COLUMNS": "400"})
     assert detail.exit_code == 0 and "lambda_opt" in detail.output and "0.005" in detail.output
     bad = cli.invoke(app, ["algos", "qmixx"])

@@ -23,3 +23,26 @@ def test_a_trained_checkpoint_plays_through_iso_mj_env(learner, tmp_path):
                                       "--policy", str(tmp_path / "checkpoint.pt"), "--set", "max_steps=10"])
     assert result.exit_code == 0, result.output
     assert "TSR" in result.output
+
+
+def _return_column(output: str) -> str:
+    row = next(line for line in output.splitlines() if line.startswith("│"))
+    return row.split("│")[2].strip()  # the "mean return" cell
+
+
+def test_env_sampled_plays_a_checkpoint_sampled_reproducibly_and_refuses_a_scripted_policy(tmp_path):
+    train(lambda i: make_env("navigation", n_agents=2, max_steps=30), "mappo",
+          {"steps": 16, "seed": 0, "num_envs": 1, "eval_every": 16, "eval_episodes": 1}, {"rollout_length": 8},
+          out=tmp_path)
+    cli = CliRunner()
+    base = ["env", "navigation", "--agents", "2", "--episodes", "3", "--set", "max_steps=30",
+            "--policy", str(tmp_path / "checkpoint.pt")]
+    greedy, sampled, again = (cli.invoke(app, base + extra, env={"COLUMNS": "200"})
+                              for extra in ([], ["--sampled"], ["--sampled"]))
+    for result in (greedy, sampled, again):
+        assert result.exit_code == 0, result.output
+    assert "(sampled)" in sampled.output and "(sampled)" not in greedy.output
+    assert _return_column(sampled.output) == _return_column(again.output)  # the checkpoint's own generator
+    assert _return_column(sampled.output) != _return_column(greedy.output)
+    bad = cli.invoke(app, ["env", "navigation", "--agents", "2", "--episodes", "1", "--sampled"])
+    assert bad.exit_code == 2 and "checkpoint" in bad.output and "'heuristic'" in bad.output

@@ -397,18 +397,19 @@ def plot(path: Path, title: str, results: dict, random: dict | None, threshold: 
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--algos", nargs="+", default=["mappo", "ippo"])
-    ap.add_argument("--world", default="navigation")
-    ap.add_argument("--n", type=int, default=4)
-    ap.add_argument("--steps", type=int, default=400_000)
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--eval-every", type=int, default=40_000)
-    ap.add_argument("--eval-episodes", type=int, default=20)
-    ap.add_argument("--num-envs", type=int, default=8)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--algos", nargs="+", default=["mappo", "ippo"], help="learners (iso-mj algos lists them)")
+    ap.add_argument("--world", default="navigation", help="world or preset, e.g. collection-easy")
+    ap.add_argument("--n", type=int, default=4, help="robots")
+    ap.add_argument("--steps", type=int, default=400_000, help="env steps per run (the budget)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="one run per learner and seed")
+    ap.add_argument("--eval-every", type=int, default=40_000, help="env steps between evaluations")
+    ap.add_argument("--eval-episodes", type=int, default=20, help="episodes per evaluation, greedy and sampled each")
+    ap.add_argument("--num-envs", type=int, default=8, help="worlds stepped together in training")
     ap.add_argument("--window", type=int, default=50, help="training episodes in the training TSR")
     ap.add_argument("--jobs", type=int, default=1, help="runs at once (one process each)")
-    ap.add_argument("--out", default="results/bench_learning")
+    ap.add_argument("--out", default="results/bench_learning", help="runs go to <out>/<world>_n<n>/<algo>/seed_<s>")
     ap.add_argument("--independent-root", default=str(ROOT / "results"),
                     help="where IPPO's R_indep goes (<root>/independent/<world>_n<n>.json)")
     ap.add_argument("--set", action="append", default=[], help="learner key=value or env.key=value (YAML value)")
@@ -419,7 +420,7 @@ def main() -> int:
     ap.add_argument("--resume", action="store_true",
                     help="continue each run from its checkpoint up to --steps (a stopped or shorter run)")
     ap.add_argument("--threshold", type=float, default=THRESHOLD,
-                    help=f"the TSR goal the runs are scored against (default {THRESHOLD})")
+                    help="the TSR goal the runs are scored against")
     ap.add_argument("--aggregate-only", action="store_true", help="only re-read the runs (finished or stopped) and redraw")
     ap.add_argument("--cost", action="store_true", help="only time act / observe / update (no training)")
     ap.add_argument("--child", help=argparse.SUPPRESS)  # "algo:seed": run one, in this process

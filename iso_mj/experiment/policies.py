@@ -59,7 +59,10 @@ def mix_policy(env: MujocoParallelEnv, checkpoint: str | None = None) -> Policy 
 
 def resolve_policy(spec: str, env: MujocoParallelEnv, explore: bool = False) -> Policy | BatchPolicy:
     """The policy called `spec` for `env`; a path loads a trained learner's checkpoint (greedy,
-    or sampled with `explore`)."""
+    or sampled with `explore`: a ValueError for any other policy, which has no greedy form)."""
+    if explore and not Path(spec).is_file():
+        raise ValueError(f"sampled actions need a checkpoint policy (a run's checkpoint.pt); {spec!r} is not a "
+                         f"file. The scripted policies ({POLICY_HELP.split(' | mix')[0]}) always act as they are")
     if spec == "heuristic":
         return heuristic_for(env.world_name)
     if spec == "random":
