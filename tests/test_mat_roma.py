@@ -149,6 +149,36 @@ def test_mat_update_runs_and_changes_both_nets():
     assert any(moved[:n_enc]) and any(moved[n_enc:])  # the critic's optimiser and the actor's both stepped
 
 
+@pytest.mark.parametrize("box", [False, True])
+def test_mat_one_encoder_pass_gives_the_two_pass_policy_values_and_gradients(box):
+    """The PPO epochs run the encoder once for the policy and the values (MAT._policy_and_value);
+    MAPPO's default runs the actor's and the critic's nets apart. Same outputs, same gradients."""
+    spec = _spec(box)
+    mat = make_learner("mat", spec, MAT_TINY, seed=0)
+    g = torch.Generator().manual_seed(0)
+    M, N = 6, spec.n_agents
+    obs = torch.randn(M, N, spec.obs_dim, generator=g)
+    masks = torch.ones(M, N, dtype=torch.bool)
+    t = {"obs": obs, "actions": _actions(spec, M, g), "masks": masks}
+    pick = torch.randperm(M * N, generator=g)[:15]  # a minibatch of agent-steps, teams split
+    xa = mat._actor_features(t).reshape(M * N, -1)[pick]
+    xc = mat._critic_features(t).reshape(M * N, -1)[pick]
+    grads = []
+    for fn in (lambda: mat._policy_and_value(xa, xc), lambda: (mat._dist(xa), mat._critic_forward(xc))):
+        dist, v = fn()
+        mean = dist.logits if not box else dist.mean
+        for p in mat.encoder.parameters():
+            p.grad = None
+        for p in mat.decoder.parameters():
+            p.grad = None
+        (mean.square().sum() + v.square().sum()).backward()
+        grads.append((mean.detach(), v.detach(), [p.grad.clone() for p in [*mat.encoder.parameters(),
+                                                                            *mat.decoder.parameters()]]))
+    (m1, v1, g1), (m2, v2, g2) = grads
+    assert v1.shape == (15, 1) and torch.allclose(m1, m2, atol=1e-6) and torch.allclose(v1, v2, atol=1e-6)
+    assert all(torch.allclose(a, b, atol=1e-5) for a, b in zip(g1, g2))
+
+
 class FollowTheLeader(ParallelEnv):
     """Two agents, 6 steps, Discrete(3), noise observations: agent 0 is paid for action 2, agent 1
     for doing what agent 0 does (a team that acts in order can condition on the leader)."""

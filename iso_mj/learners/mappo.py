@@ -280,7 +280,10 @@ class MAPPO(Learner):
     # ------------------------------------------------------------------ acting
 
     def _dist(self, x: Tensor):
-        out = self.actor(x)
+        return self._policy_of(self.actor(x))
+
+    def _policy_of(self, out: Tensor):
+        """The action distribution from the actor's outputs: logits (Discrete) or means (Box)."""
         if self.spec.discrete:
             return torch.distributions.Categorical(logits=out)
         return torch.distributions.Normal(out, self.log_std.exp().expand_as(out))
@@ -362,6 +365,11 @@ class MAPPO(Learner):
         """The value net on a training minibatch's inputs (ISO-MAGCG masks robots at random here)."""
         return self.critic(x_critic)
 
+    def _policy_and_value(self, x_actor: Tensor, x_critic: Tensor):
+        """(the policy, the values (M, 1)) on a training minibatch; two separate nets here (MAT's
+        share an encoder and run it once)."""
+        return self._dist(x_actor), self._critic_forward(x_critic)
+
     def _pg_weights(self, t: dict[str, Tensor]) -> Tensor | None:
         """Per agent-step weights (T, B, N) of the policy-gradient term, or None (all 1)."""
         return None
@@ -430,7 +438,8 @@ class MAPPO(Learner):
         steps = 0
         for _ in range(cfg.epochs):
             for mb in self._minibatches(sel, n_mb):
-                dist = self._dist(xa[mb])
+                dist, v = self._policy_and_value(xa[mb], xc[mb])
+                v = v.squeeze(-1)
                 logp = self._logp(dist, acts[mb])
                 entropy = dist.entropy()
                 if not self.spec.discrete:
@@ -440,7 +449,6 @@ class MAPPO(Learner):
                 a = adv_t[mb]
                 l_actor = -torch.min(ratio * a, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * a).mean() \
                     - cfg.entropy_coef * entropy.mean() + self._actor_penalty(mb, dist)
-                v = self._critic_forward(xc[mb]).squeeze(-1)
                 l_v = F.huber_loss(v, target[mb], reduction="none", delta=cfg.huber_delta)
                 if cfg.value_clip > 0:
                     v_clip = v_old[mb] + (v - v_old[mb]).clamp(-cfg.value_clip, cfg.value_clip)

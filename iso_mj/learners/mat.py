@@ -306,6 +306,17 @@ class MAT(MAPPO):
     def _critic_features(self, t: dict[str, Tensor], next_step: bool = False) -> Tensor:
         return self._rows(t["next_obs"] if next_step else t["obs"])
 
+    def _policy_and_value(self, x_actor: Tensor, x_critic: Tensor):
+        """The decoder's policy and the encoder's values from one encoder pass (the actor's and
+        the critic's rows of a minibatch are the same team-steps; x_actor's rows carry the
+        observations too). The gradients are those of the two separate passes: both losses
+        reach the encoder either way. Two passes cost ~30% more per update."""
+        team, inv, agent = _teams(x_actor)
+        nd = self.N * self.spec.obs_dim
+        v, rep = self.encoder(team[:, 2:2 + nd].reshape(-1, self.N, self.spec.obs_dim))
+        out = self.decoder(team[:, 2 + nd:].reshape(-1, self.N, self.a_in), rep)
+        return self._policy_of(out[inv, agent]), v[inv, agent]
+
     def _minibatches(self, sel: Tensor, n_mb: int) -> list[Tensor]:
         """Whole team-steps per minibatch (every agent in play of a team-step together, as MAT samples)."""
         team = sel.nonzero().squeeze(-1) // self.N  # the team-step of each agent-step in play, ascending
