@@ -290,10 +290,10 @@ def test_grip_or_release_with_nothing_in_reach_keeps_the_wheels_driving():
     np.testing.assert_allclose(env.data.ctrl[0:2], [-env.config.turn_torque, env.config.turn_torque])
 
 
-def _dock_heavy(first_only: bool = False):
+def _dock_heavy(first_only: bool = False, **config):
     """Two robots side by side at heavy resource 0, east of the depot, both gripping (or
     robot 0 alone)."""
-    env = make_env("collection", n_agents=2)
+    env = make_env("collection", n_agents=2, **config)
     res = FAR.copy()
     res[0] = [4.0, -3.0]
     env.reset(seed=0)
@@ -387,6 +387,41 @@ def test_reward_terms_are_named_in_infos_and_episode_stats():
     for term in REWARD_TERMS:
         assert env.reward_terms[term] == pytest.approx(sum(info[f"reward/{term}"] for info in infos.values()))
     assert sum(env.reward_terms.values()) == pytest.approx(sum(rewards.values()))
+
+
+def test_contact_costs_robots_that_touch_each_other_and_is_off_by_default():
+    """Two robots driven nose to nose touch (a MuJoCo contact) and pay reward_contact each
+    step they do; a third, far away, pays nothing; with the default (0) nobody pays."""
+    paid = {}
+    for cost in (0.0, -0.1):
+        env = make_env("collection", n_agents=3, reward_contact=cost)
+        env.reset(seed=0)
+        env.set_layout([[-0.6, -4.0], [0.6, -4.0], [-6.0, 6.0]], [0.0, np.pi, 0.0], FAR)
+        drive = {"robot_0": FORWARD, "robot_1": FORWARD, "robot_2": STOP}
+        paid[cost], touched = np.zeros(3), 0
+        for _ in range(30):
+            _, rewards, _, _, infos = env.step(drive)
+            touching = env.physics.robot_contacts()
+            assert (touching == touching.T).all() and not touching[2].any()
+            touched += int(touching[0, 1])
+            terms = [infos[f"robot_{i}"]["reward/contact"] for i in range(3)]
+            assert terms == pytest.approx([cost * touching[0, 1]] * 2 + [0.0])
+            assert sum(rewards.values()) == pytest.approx(sum(env.reward_terms.values()))
+            paid[cost] += terms
+        assert touched >= 10  # they were pressed together for most of the run
+    assert (paid[0.0] == 0.0).all() and paid[-0.1][0] == paid[-0.1][1] < 0.0 and paid[-0.1][2] == 0.0
+    with pytest.raises(ConfigError, match="reward_contact"):
+        make_env("collection", reward_contact=0.5)  # a cost, never a bonus for bumping
+
+
+def test_contact_spares_two_robots_holding_the_same_resource(monkeypatch):
+    env, _ = _dock_heavy(reward_contact=-0.1)
+    # Say they touch (side by side at the load they share) whatever the contacts are.
+    monkeypatch.setattr(env.physics, "robot_contacts", lambda: np.array([[False, True], [True, False]]))
+    _, _, _, _, infos = env.step({"robot_0": STOP, "robot_1": STOP})
+    assert [infos[a]["reward/contact"] for a in ("robot_0", "robot_1")] == [0.0, 0.0]
+    _, _, _, _, infos = env.step({"robot_0": STOP, "robot_1": RELEASE})  # now one holds, one does not
+    assert [infos[a]["reward/contact"] for a in ("robot_0", "robot_1")] == pytest.approx([-0.1, -0.1])
 
 
 # --------------------------------------------------------------------------- shaping

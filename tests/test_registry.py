@@ -11,16 +11,18 @@ from iso_mj.worlds.spec import info_value
 
 def _shaping_on(world: str) -> dict[str, float]:
     """Every optional reward term of the world's config (a `reward_*` field that is 0 by
-    default: navigation's progress, collection's approach and carry) switched on."""
+    default: navigation's progress, collection's approach, carry and contact) switched on:
+    0.5, or -0.5 for a cost (a field bounded by <= 0)."""
     fields = WORLDS[world].config_class.model_fields
-    return {name: 0.5 for name, f in fields.items() if name.startswith("reward_") and f.default == 0}
+    cost = lambda f: any(getattr(m, "le", None) == 0 for m in f.metadata)  # noqa: E731
+    return {name: -0.5 if cost(f) else 0.5 for name, f in fields.items() if name.startswith("reward_") and f.default == 0}
 
 
 @pytest.mark.parametrize("world", sorted(WORLDS))
 def test_the_named_reward_terms_add_up_to_the_reward_with_shaping_on(world):
     spec = WORLDS[world]
     shaping = _shaping_on(world)
-    env = make_env(world, n_agents=3, max_steps=150, **shaping)
+    env = make_env(world, n_agents=3, max_steps=600, **shaping)  # long enough for collection's robots to bump once
     assert spec.reward_term_names, f"{world} names no reward terms"
     policy = spec.heuristic  # scripted, so that shaped terms (a carry, say) come up at all
     obs, _ = env.reset(seed=1)
@@ -48,7 +50,7 @@ def test_the_named_reward_terms_add_up_to_the_reward_with_shaping_on(world):
     for name in shaping:  # a switched-on shaping term really paid something
         term = name.removeprefix("reward_")
         if term in spec.reward_term_names:
-            assert term in nonzero, f"{world}: {term} paid nothing with {name} = 0.5"
+            assert term in nonzero, f"{world}: {term} paid nothing with {name} = {shaping[name]}"
 
 
 @pytest.mark.parametrize("world", sorted(WORLDS))

@@ -204,6 +204,17 @@ class CollectionPhysics:
                 out[pad[hit], res[hit]] = True
         return out
 
+    def robot_contacts(self) -> np.ndarray:
+        """(n, n) bool, symmetric: robots i and j touch now (a MuJoCo contact between any of
+        their geoms: chassis, wheels, pads)."""
+        out = np.zeros((self.n, self.n), dtype=bool)
+        if self.data.ncon:
+            owners = self.world.geom_owner[self.data.contact.geom]
+            hit = (owners[:, 0] >= 0) & (owners[:, 1] >= 0) & (owners[:, 0] != owners[:, 1])
+            out[owners[hit, 0], owners[hit, 1]] = True
+            out[owners[hit, 1], owners[hit, 0]] = True
+        return out
+
     def hitch(self, i: int, r: int, cos: float, sin: float) -> None:
         """Switch on the hitch (robot i, resource r): a ball joint at the robot's `HITCH`
         point, matched to the point of the resource that lies there with the robot at rest
