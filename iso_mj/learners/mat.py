@@ -333,7 +333,7 @@ class MAT(MAPPO):
 
     # ------------------------------------------------------------------ acting
 
-    @torch.no_grad()
+    @torch.inference_mode()  # as MAPPO's: ~10% less per call than no_grad on these small batches
     def act(self, obs: np.ndarray, masks: np.ndarray, explore: bool, carry: np.ndarray | None = None) -> ActOutput:
         o = torch.as_tensor(obs, dtype=torch.float32)
         m = torch.as_tensor(masks, dtype=torch.float32)[..., None]
