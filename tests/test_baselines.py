@@ -153,6 +153,30 @@ def test_episode_tracker_flags_episode_starts_from_ends_and_restarts():
     assert EpsilonSchedule(1.0, 0.05, 100)(50) == pytest.approx(0.525) and EpsilonSchedule(1.0, 0.05, 100)(10**6) == 0.05
 
 
+@pytest.mark.parametrize("agent_kind", ["plain", "roma"])
+def test_agent_unroll_over_a_window_equals_acting_step_by_step_with_resets(agent_kind):
+    """The window pass (input layer and head over the whole window, only the GRU sequential) gives
+    what acting one step at a time gives, the state zeroed before each episode start but step 0."""
+    from iso_mj.learners.offpolicy import AgentRNN
+    from iso_mj.learners.roma import ROMAAgent
+
+    torch.manual_seed(0)
+    L, M, N, inp, H, A = 6, 3, 2, 5, 8, 4
+    agent = AgentRNN(inp, H, A) if agent_kind == "plain" else ROMAAgent(inp, H, A, 3, 6, 7)
+    x, h0 = torch.randn(L, M, N, inp), torch.randn(M, N, H)
+    first = torch.zeros(L, M, dtype=torch.bool)
+    first[0, 0] = first[2, 1] = first[4, 0] = True  # step 0's flag is ignored: it starts from h0
+    q, hs = agent.unroll(x, h0, first)
+    h = h0
+    for t in range(L):
+        if t > 0:
+            h = torch.where(first[t][:, None, None], torch.zeros_like(h), h)
+        q_t, h = agent.step(x[t], h)
+        torch.testing.assert_close(q[t], q_t)
+        torch.testing.assert_close(hs[t], h)
+    assert q.shape == (L, M, N, A) and hs.shape == (L, M, N, H)
+
+
 # ---------------------------------------------------------------------------- QMIX: monotonic mixing
 
 

@@ -277,9 +277,12 @@ class AgentRNN(nn.Module):
 
     ``unroll`` runs a window: x (L, M, N, in), h0 (M, N, H), first (L, M) -> outputs
     (L, M, N, out) and the hidden state after each step (L, M, N, H); the state is zeroed
-    before a step flagged first (except step 0, which starts from h0 as stored).
+    before a step flagged first (except step 0, which starts from h0 as stored).  Only the
+    GRU is sequential: the input layer and the head run once on the whole window (one big
+    matmul each instead of L small ones; on CPU the small ones' overhead dominated).
     ``head_next`` evaluates the next observation from each step's output state, so the
-    target of step t reads that step's own next_obs.
+    target of step t reads that step's own next_obs.  Subclasses change the head (ROMA's
+    role-conditioned one) by overriding ``head``.
     """
 
     def __init__(self, inp: int, hidden: int, out: int):
@@ -289,22 +292,29 @@ class AgentRNN(nn.Module):
         self.rnn = nn.GRUCell(hidden, hidden)
         self.fc2 = nn.Linear(hidden, out)
 
+    def head(self, h: Tensor, x: Tensor) -> Tensor:
+        """Outputs (..., out) from the GRU states (..., H) and the inputs (..., in) of the same steps."""
+        return self.fc2(h)
+
     def step(self, x: Tensor, h: Tensor) -> tuple[Tensor, Tensor]:
         shape = x.shape[:-1]
-        x = torch.relu(self.fc1(x.reshape(-1, x.shape[-1])))
-        h = self.rnn(x, h.reshape(-1, self.hidden))
-        return self.fc2(h).reshape(*shape, -1), h.reshape(*shape, self.hidden)
+        e = torch.relu(self.fc1(x.reshape(-1, x.shape[-1])))
+        h = self.rnn(e, h.reshape(-1, self.hidden)).reshape(*shape, self.hidden)
+        return self.head(h, x), h
 
     def unroll(self, x: Tensor, h0: Tensor, first: Tensor) -> tuple[Tensor, Tensor]:
-        outs, hs = [], []
-        h = h0
-        for t in range(x.shape[0]):
+        L, M, N = x.shape[:3]
+        e = torch.relu(self.fc1(x)).reshape(L, M * N, self.hidden)
+        keep = (~first).to(x.dtype).repeat_interleave(N, dim=1)[..., None]  # (L, M * N, 1)
+        hs = []
+        h = h0.reshape(M * N, self.hidden)
+        for t in range(L):
             if t > 0:
-                h = h * (~first[t]).to(h.dtype)[:, None, None]
-            o, h = self.step(x[t], h)
-            outs.append(o)
+                h = h * keep[t]
+            h = self.rnn(e[t], h)
             hs.append(h)
-        return torch.stack(outs), torch.stack(hs)
+        hs = torch.stack(hs).reshape(L, M, N, self.hidden)
+        return self.head(hs, x), hs
 
     def head_next(self, x_next: Tensor, hs: Tensor) -> tuple[Tensor, Tensor]:
         return self.step(x_next, hs)

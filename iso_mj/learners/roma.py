@@ -91,14 +91,11 @@ class ROMAAgent(AgentRNN):
         """rho = sum_k p(k) e_k: (..., K) -> (..., role_dim)."""
         return logp.exp() @ self.role_embed
 
-    def step(self, x: Tensor, h: Tensor) -> tuple[Tensor, Tensor]:
-        shape = x.shape[:-1]
-        x = x.reshape(-1, x.shape[-1])
-        h = self.rnn(torch.relu(self.fc1(x)), h.reshape(-1, self.hidden))
+    def head(self, h: Tensor, x: Tensor) -> Tensor:
+        """The role decoder's head: Q(tau, .) = h W(rho) + b(rho), rho from p(rho | o) of the same step's input."""
         z = self.decoder(self.role(self.role_logits(x)))
-        w = self.decoder_w(z).view(-1, self.hidden, self.n_actions)
-        q = (h.unsqueeze(1) @ w).squeeze(1) + self.decoder_b(z)
-        return q.reshape(*shape, -1), h.reshape(*shape, self.hidden)
+        w = self.decoder_w(z).unflatten(-1, (self.hidden, self.n_actions))
+        return (h.unsqueeze(-2) @ w).squeeze(-2) + self.decoder_b(z)
 
 
 def _minmax(x: Tensor, valid: Tensor) -> Tensor:
