@@ -147,8 +147,9 @@ def test_resume_after_a_kill_continues_the_same_curve(tmp_path):
 
 def test_resume_errors_are_clear(tmp_path):
     run = {"steps": 40, "num_envs": 1, "eval_every": 40, "eval_episodes": 1}
-    with pytest.raises(CheckpointError, match="no checkpoint"):
+    with pytest.raises(RunFolderError, match="nothing to resume: no checkpoint"):
         train(nav, ALGO, run, TINY, out=tmp_path / "none", resume=True)
+    assert not (tmp_path / "none").exists()  # refused before anything was created
     (tmp_path / "bad").mkdir()
     (tmp_path / "bad" / "checkpoint.pt").write_bytes(b"not a checkpoint at all")
     with pytest.raises(CheckpointError, match="corrupt"):

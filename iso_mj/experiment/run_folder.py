@@ -20,6 +20,8 @@ The rules, each for a way a run used to lose data:
 - No temporary left behind. A kill during a checkpoint write leaves ``.checkpoint.pt.*.tmp``;
   ``open`` removes every such stale temporary of ``atomic_write`` in the folder (safe: it
   holds the lock, so no writer of this run is alive).
+- Resume only what exists: ``open(resume=True)`` on a folder without a checkpoint is refused
+  before anything is created.
 - Resume into the same run only: ``iso_mj.experiment.resume.check_resume`` (it raises this
   module's RunFolderError naming the first field that differs).
 """
@@ -57,6 +59,10 @@ class RunFolder:
         """Create the folder if needed, take its lock, check it fits `resume`/`force`, and
         remove stale temporaries; RunFolderError (one sentence) when it cannot be used."""
         path = Path(out)
+        if resume and not (path / "checkpoint.pt").is_file():
+            # Checked before anything is created, so a mistyped --out leaves no empty folder behind.
+            raise RunFolderError(f"nothing to resume: no checkpoint at {path / 'checkpoint.pt'}; "
+                                 "run without --resume to start the run, or check --out")
         try:
             path.mkdir(parents=True, exist_ok=True)
         except OSError as error:
