@@ -82,6 +82,10 @@ def f2(x) -> str:
     return "n/a" if x is None else f"{x:.2f}"
 
 
+def f1(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.1f}"
+
+
 def _mean_or_none(values: list) -> float | None:
     known = [v for v in values if v is not None]
     return float(np.mean(known)) if known else None
@@ -301,12 +305,19 @@ def read_run(folder: Path, window: int, threshold: float = THRESHOLD) -> dict | 
 
 
 def aggregate(runs: dict[int, dict], steps: int) -> dict:
-    finals = [r["final_tsr"] for r in runs.values() if r["final_tsr"] is not None]
+    """Over seeds: the end-of-budget figures of the finished runs only (a stopped run's last
+    evaluation is not its budget's), and the first evaluation reaching the threshold of every
+    run (a stopped run that reached it did reach it; one that did not is listed as stopped)."""
+    done = {s: r for s, r in runs.items() if r["finished"]}
+    finals = [r["final_tsr"] for r in done.values() if r["final_tsr"] is not None]
     hits = [r["steps_to_threshold"] for r in runs.values()]
     hits_s = [r["steps_to_threshold_sampled"] for r in runs.values()]
-    sampled = [r["final_tsr_sampled"] for r in runs.values() if r["final_tsr_sampled"] is not None]
+    sampled = [r["final_tsr_sampled"] for r in done.values() if r["final_tsr_sampled"] is not None]
+    acrs = [r["final_acr"] for r in done.values()]
     return {
         "seeds": sorted(runs),
+        "finished_seeds": sorted(done),
+        "stopped_at": {s: r["env_steps"] for s, r in sorted(runs.items()) if not r["finished"]},
         "steps_to_threshold_per_seed": [runs[s]["steps_to_threshold"] for s in sorted(runs)],
         "passed": [s for s, r in runs.items() if r["steps_to_threshold"] is not None and r["steps_to_threshold"] <= steps],
         "passed_sampled": [s for s, r in runs.items()
@@ -316,9 +327,9 @@ def aggregate(runs: dict[int, dict], steps: int) -> dict:
         "steps_to_threshold_sampled_mean": float(np.mean(hits_s)) if all(h is not None for h in hits_s) else None,
         "steps_to_threshold_sampled_ci95": interval(hits_s) if all(h is not None for h in hits_s) else None,
         "final_tsr_mean": float(np.mean(finals)) if finals else None, "final_tsr_ci95": interval(finals),
-        "final_train_tsr_mean": float(np.mean([r["final_train_tsr"] or 0 for r in runs.values()])),
-        "final_acr_mean": float(np.mean([r["final_acr"] for r in runs.values()])),
-        "final_acr_ci95": interval([r["final_acr"] for r in runs.values()]),
+        "final_train_tsr_mean": _mean_or_none([r["final_train_tsr"] or 0 for r in done.values()]),
+        "final_acr_mean": _mean_or_none(acrs),
+        "final_acr_ci95": interval(acrs),
         "steps_to_threshold_mean": float(np.mean(hits)) if all(h is not None for h in hits) else None,
         "steps_to_threshold_ci95": interval(hits) if all(h is not None for h in hits) else None,
         "env_steps_per_s_mean": _mean_or_none([r["env_steps_per_s"] for r in runs.values()]),
@@ -341,8 +352,22 @@ def comparison_table(world: str, agg: dict, threshold: float = THRESHOLD) -> str
         return "" if row is None else f"{row[key][0]} ± {row[key][1]}"
 
     def reached(a):  # counted as `passed` is (within the budget), so the table and the printout agree
-        firsts = ", ".join("never" if h is None else f"{h / 1000:.0f}k" for h in a["steps_to_threshold_per_seed"])
+        stopped = a.get("stopped_at", {})
+
+        def first(seed, h):
+            if h is not None:
+                return f"{h / 1000:.0f}k"
+            return f"stopped at {stopped[seed] / 1000:.0f}k" if seed in stopped else "never"
+
+        firsts = ", ".join(first(s, h) for s, h in zip(a["seeds"], a["steps_to_threshold_per_seed"]))
         return f"{len(a['passed'])}/{len(a['seeds'])} ({firsts})"
+
+    def seeds(a):
+        stopped = a.get("stopped_at", {})
+        if not stopped:
+            return str(len(a["seeds"]))
+        where = ", ".join(f"seed {s} at {k / 1000:.0f}k" for s, k in stopped.items())
+        return f"{len(a['seeds']) - len(stopped)} + {len(stopped)} stopped ({where})"
 
     lines = [f"| learner | seeds | TSR % (greedy) | TSR % (sampled) | ACR | CE % | greedy TSR >= {threshold} (first at) "
              "| paper TSR % | paper ACR | paper CE % |",
@@ -350,11 +375,12 @@ def comparison_table(world: str, agg: dict, threshold: float = THRESHOLD) -> str
     for algo, a in agg.items():
         row = table7_row(world, algo)
         lines.append(
-            f"| {algo} | {len(a['seeds'])} | {cell(a['final_tsr_mean'], a['final_tsr_ci95'], 100)} "
+            f"| {algo} | {seeds(a)} | {cell(a['final_tsr_mean'], a['final_tsr_ci95'], 100)} "
             f"| {cell(a['final_tsr_sampled_mean'], a['final_tsr_sampled_ci95'], 100)} "
             f"| {cell(a['final_acr_mean'], a['final_acr_ci95'])} | {cell(a.get('ce'), a.get('ce_ci95'), 100)} "
             f"| {reached(a)} | {paper(row, 'tsr')} | {paper(row, 'acr')} | {paper(row, 'ce')} |")
-    return "\n".join(lines) + f"\n\nIntervals: Student's t over seeds. Paper columns: {TABLE7_NOTE}."
+    return "\n".join(lines) + (f"\n\nIntervals: Student's t over seeds. TSR, ACR and CE are the end-of-budget evaluations of "
+                                f"the finished runs; a stopped run counts only in the threshold column. Paper columns: {TABLE7_NOTE}.")
 
 
 def plot(path: Path, title: str, results: dict, random: dict | None, threshold: float = THRESHOLD) -> None:
@@ -482,7 +508,7 @@ def main() -> int:
                   f"{r['final_train_tsr'] or float('nan'):9.2f} {r['final_acr']:8.1f} {hit if hit is not None else 'never':>8} "
                   f"{hs if hs is not None else 'never':>8} {r['env_steps_per_s'] or float('nan'):8.0f} {r['wall_s'] or float('nan'):7.0f}")
         a = agg[algo]
-        print(f"{algo:>9}  all: final TSR {f2(a['final_tsr_mean'])} {a['final_tsr_ci95']}; final ACR {a['final_acr_mean']:.1f} {a['final_acr_ci95']}; steps to {args.threshold}: "
+        print(f"{algo:>9}  all: final TSR {f2(a['final_tsr_mean'])} {a['final_tsr_ci95']}; final ACR {f1(a['final_acr_mean'])} {a['final_acr_ci95']}; steps to {args.threshold}: "
               f"{a['steps_to_threshold_mean']} {a['steps_to_threshold_ci95']}; passed {len(a['passed'])}/{len(runs)} greedy, "
               f"{len(a['passed_sampled'])}/{len(runs)} sampled (final sampled TSR {a['final_tsr_sampled_mean']} "
               f"{a['final_tsr_sampled_ci95']})")
@@ -506,7 +532,7 @@ def main() -> int:
         r_indep = load_independent_return(args.world, args.n, args.independent_root)
         for algo, a in agg.items():
             a["r_indep"], a["ce"] = r_indep, cooperation_efficiency(a["final_acr_mean"], r_indep)
-            ces = [cooperation_efficiency(r["final_acr"], r_indep) for r in results[algo].values()]
+            ces = [cooperation_efficiency(r["final_acr"], r_indep) for r in results[algo].values() if r["finished"]]
             a["ce_ci95"] = interval(ces)  # None without R_indep: every per-seed CE is None
             print(f"{algo:>9}  CE against R_indep {r_indep}: {a['ce']}")
 
