@@ -397,14 +397,23 @@ def plot(path: Path, title: str, results: dict, random: dict | None, threshold: 
     fixed = {"mappo": "tab:blue", "ippo": "tab:orange", "iso_magcg": "tab:green"}  # as in earlier figures
     others = iter(("tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray", "tab:olive", "tab:cyan"))
     colors = {algo: fixed.get(algo) or next(others, None) for algo in results}  # one colour a learner, all seeds
+    keys = ("tsr", "tsr_sampled", "train_tsr", "acr")
     for algo, runs in results.items():
-        for i, (seed, r) in enumerate(sorted(runs.items())):
+        # Each seed thin and faint; the mean over the seeds evaluated at each step thick, so
+        # that eight learners x three seeds stay readable.
+        by_step: dict[int, list[dict]] = {}
+        for seed, r in sorted(runs.items()):
             xs = [c["env_steps"] for c in r["curve"]]
-            kw = dict(color=colors.get(algo), alpha=0.8, lw=1.2, label=algo if i == 0 else None)
-            axes[0].plot(xs, [np.nan if c["tsr"] is None else c["tsr"] for c in r["curve"]], **kw)
-            axes[1].plot(xs, [np.nan if c.get("tsr_sampled") is None else c["tsr_sampled"] for c in r["curve"]], **kw)
-            axes[2].plot(xs, [np.nan if c["train_tsr"] is None else c["train_tsr"] for c in r["curve"]], **kw)
-            axes[3].plot(xs, [c["acr"] for c in r["curve"]], **kw)
+            for ax, key in zip(axes, keys):
+                ax.plot(xs, [np.nan if c.get(key) is None else c[key] for c in r["curve"]],
+                        color=colors.get(algo), alpha=0.25, lw=0.8)
+            for c in r["curve"]:
+                by_step.setdefault(c["env_steps"], []).append(c)
+        xs = sorted(by_step)
+        label = f"{algo} (mean of {len(runs)})" if len(runs) > 1 else algo
+        for ax, key in zip(axes, keys):
+            ys = [_mean_or_none([c.get(key) for c in by_step[x]]) for x in xs]
+            ax.plot(xs, [np.nan if y is None else y for y in ys], color=colors.get(algo), lw=2.0, label=label)
     for ax in axes[:3]:
         ax.axhline(threshold, color="r", ls=":", lw=1, label=f"TSR {threshold}")
     if random:
