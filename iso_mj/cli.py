@@ -10,6 +10,7 @@ import typer
 import yaml
 from typer.core import TyperGroup
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
@@ -674,7 +675,7 @@ def algos_command(
             table.add_column(col)
         for field, info in entry.config_cls.model_fields.items():
             default = "required" if info.default is PydanticUndefined else _fmt_default(info.get_default(call_default_factory=True))
-            table.add_row(field, default, info.description or "")
+            table.add_row(escape(field), escape(default), escape(info.description or ""))  # "[s, o_i]" is not markup
         console.print(table)
         return
     # The defaults need a wide terminal; in a narrow one they would squeeze every column to
@@ -699,7 +700,7 @@ def algos_command(
             row.append(", ".join(f"{f}={_fmt_default(i.get_default(call_default_factory=True))}"
                                  for f, i in entry.config_cls.model_fields.items() if i.default is not PydanticUndefined)
                        or "-")
-        table.add_row(*row)
+        table.add_row(*map(escape, row))
     for key, why in sorted(broken.items()):
         table.add_row(key, "?", "?", "?", "?", *([f"does not import: {why}"] if wide else []))
     console.print(table)

@@ -25,6 +25,7 @@ from typing import Any, Callable, Iterable, Literal, Mapping, Optional, Union
 
 import typer
 from pydantic import BaseModel
+from rich.markup import escape
 from pydantic_core import PydanticUndefined
 
 __all__ = ["cli_type", "default_text", "model_options"]
@@ -99,7 +100,9 @@ def model_options(
             choices = _choices(info.annotation)
             if choices and not all(c in help_text for c in choices):
                 help_text += " One of: " + ", ".join(choices) + "."
-            option = typer.Option(None, *decls, help=help_text,
+            # Typer renders help as Rich markup: a description's "[s, o_i]" or "W[h_i||h_j]" would be
+            # read as a style tag and vanish, so the text is escaped.
+            option = typer.Option(None, *decls, help=escape(help_text),
                                   show_default=defaults.get(field, default_text(model, field)))
             key = f"{param}__{field}"
             generated[key] = field

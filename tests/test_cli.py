@@ -54,3 +54,11 @@ def test_python_dash_m_runs_the_cli():
     for module in ("iso_mj", "iso_mj.cli"):
         done = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True, timeout=120)
         assert done.returncode == 0 and "train" in done.stdout and "labels" in done.stdout, (module, done.stderr)
+
+
+def test_help_and_algos_show_bracketed_text_that_rich_would_read_as_markup():
+    """Descriptions such as "[s, o_i, id_i]" and "W[h_i||h_j]" reach the screen whole."""
+    settings = cli.invoke(app, ["algos", "mappo"], env={"COLUMNS": "200"})
+    assert settings.exit_code == 0 and "[s, o_i, id_i]" in settings.stdout
+    helped = cli.invoke(app, ["gain", "train", "--help"], env={"COLUMNS": "200"})
+    assert helped.exit_code == 0 and "W[h_i||h_j]" in helped.stdout
