@@ -10,7 +10,6 @@ import typer
 import yaml
 from typer.core import TyperGroup
 from rich.console import Console
-from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
@@ -80,7 +79,7 @@ class _Commands(TyperGroup):
 
 
 app = typer.Typer(cls=_Commands, add_completion=False, no_args_is_help=True, help="iso-mj: MuJoCo multi-robot benchmark.")
-console = Console()
+console = Console(markup=False)  # what we print is data (paths, "[s, o_i]"), never Rich markup
 
 
 @app.callback()
@@ -159,7 +158,7 @@ def env_command(
     agents = len(env.possible_agents)
     worlds = env if num_envs == 1 else (lambda i: env if i == 0 else make_env(world, seed=seed, **config))
     with Progress(
-        TextColumn(f"{env.name} n={agents} {policy}{' (sampled)' if sampled else ''}"), BarColumn(),
+        TextColumn(f"{env.name} n={agents} {policy}{' (sampled)' if sampled else ''}", markup=False), BarColumn(),
         MofNCompleteColumn(), TextColumn("episodes"), TimeElapsedColumn(), console=console, transient=True,
     ) as progress:
         task = progress.add_task("episodes", total=episodes)
@@ -219,7 +218,7 @@ def labels_collect(
         act = resolve_policy(policy, env)
         worlds = env if num_envs == 1 else (lambda i: env if i == 0 else make_env(scenario, seed=seed, **config))
         with Progress(
-            TextColumn(f"collect {env.name} n={agents} {policy}"), BarColumn(), MofNCompleteColumn(),
+            TextColumn(f"collect {env.name} n={agents} {policy}", markup=False), BarColumn(), MofNCompleteColumn(),
             TextColumn("episodes"), TimeElapsedColumn(), console=console, transient=True,
         ) as progress:
             task = progress.add_task("episodes", total=episodes)
@@ -471,7 +470,7 @@ def eval_command(
     if not folder.is_dir():
         _fail(FileNotFoundError(f"cannot write the report: folder {folder} does not exist"))
     try:
-        with Progress(TextColumn(f"eval {checkpoint}"), BarColumn(), MofNCompleteColumn(), TextColumn("episodes"),
+        with Progress(TextColumn(f"eval {checkpoint}", markup=False), BarColumn(), MofNCompleteColumn(), TextColumn("episodes"),
                       TimeElapsedColumn(), console=console, transient=True) as progress:
             task = progress.add_task("episodes", total=2 * episodes * len(sigmas))
             result = noise_sweep(str(checkpoint), sigmas, episodes, seed, num_envs=num_envs, threads=threads,
@@ -675,7 +674,7 @@ def algos_command(
             table.add_column(col)
         for field, info in entry.config_cls.model_fields.items():
             default = "required" if info.default is PydanticUndefined else _fmt_default(info.get_default(call_default_factory=True))
-            table.add_row(escape(field), escape(default), escape(info.description or ""))  # "[s, o_i]" is not markup
+            table.add_row(field, default, info.description or "")
         console.print(table)
         return
     # The defaults need a wide terminal; in a narrow one they would squeeze every column to
@@ -700,7 +699,7 @@ def algos_command(
             row.append(", ".join(f"{f}={_fmt_default(i.get_default(call_default_factory=True))}"
                                  for f, i in entry.config_cls.model_fields.items() if i.default is not PydanticUndefined)
                        or "-")
-        table.add_row(*map(escape, row))
+        table.add_row(*row)
     for key, why in sorted(broken.items()):
         table.add_row(key, "?", "?", "?", "?", *([f"does not import: {why}"] if wide else []))
     console.print(table)

@@ -111,7 +111,7 @@ class RichProgress(Callback):
     def on_start(self, info: dict) -> None:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-        self.progress = Progress(TextColumn(self.description), BarColumn(), MofNCompleteColumn(),
+        self.progress = Progress(TextColumn(self.description, markup=False), BarColumn(), MofNCompleteColumn(),
                                  TextColumn("{task.fields[stats]}"), TimeElapsedColumn(),
                                  console=self.console, transient=False)
         self.progress.start()
