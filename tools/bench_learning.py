@@ -352,7 +352,7 @@ def comparison_table(world: str, agg: dict, threshold: float = THRESHOLD) -> str
         return "" if row is None else f"{row[key][0]} ± {row[key][1]}"
 
     def reached(a):  # counted as `passed` is (within the budget), so the table and the printout agree
-        stopped = a.get("stopped_at", {})
+        stopped = a["stopped_at"]
 
         def first(seed, h):
             if h is not None:
@@ -363,7 +363,7 @@ def comparison_table(world: str, agg: dict, threshold: float = THRESHOLD) -> str
         return f"{len(a['passed'])}/{len(a['seeds'])} ({firsts})"
 
     def seeds(a):
-        stopped = a.get("stopped_at", {})
+        stopped = a["stopped_at"]
         if not stopped:
             return str(len(a["seeds"]))
         where = ", ".join(f"seed {s} at {k / 1000:.0f}k" for s, k in stopped.items())

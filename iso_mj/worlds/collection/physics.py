@@ -208,11 +208,9 @@ class CollectionPhysics:
         """(n, n) bool, symmetric: robots i and j touch now (a MuJoCo contact between any of
         their geoms: chassis, wheels, pads)."""
         out = np.zeros((self.n, self.n), dtype=bool)
-        if self.data.ncon:
-            owners = self.world.geom_owner[self.data.contact.geom]
-            hit = (owners[:, 0] >= 0) & (owners[:, 1] >= 0) & (owners[:, 0] != owners[:, 1])
-            out[owners[hit, 0], owners[hit, 1]] = True
-            out[owners[hit, 1], owners[hit, 0]] = True
+        pairs = self.world.contacts().robot_robot()  # the world's one reader of robot contacts
+        out[pairs[:, 0], pairs[:, 1]] = True
+        out[pairs[:, 1], pairs[:, 0]] = True
         return out
 
     def hitch(self, i: int, r: int, cos: float, sin: float) -> None:
