@@ -137,6 +137,37 @@ def test_step_buffer_windows_are_consecutive_steps_of_one_world():
     assert (buf.all()["obs"][:, 0, 0, 0] == np.arange(150, 250, 10)).all()
 
 
+def test_step_buffer_checkpoint_stores_next_obs_once_and_restores_every_bit():
+    """A checkpoint keeps next_* rows only at episode ends and the newest step; loading it gives
+    back the ring bit for bit (-0.0 included), and a checkpoint without packing still loads."""
+    spec = EnvSpec(2, 3, 4, gymnasium.spaces.Discrete(3))
+    rng = np.random.default_rng(0)
+    buf = StepBuffer(spec, capacity=2 * 40)  # 40 steps of 2 worlds; 55 added, so the ring wraps
+    obs, state = rng.normal(size=(2, 2, 3)).astype(np.float32), rng.normal(size=(2, 4)).astype(np.float32)
+    for t in range(55):
+        nxt, nstate = rng.normal(size=obs.shape).astype(np.float32), rng.normal(size=state.shape).astype(np.float32)
+        ends = np.array([t % 7 == 6, t % 11 == 10])
+        nxt[ends, 0, 0] = 0.0
+        buf.add({"obs": obs, "state": state, "masks": np.ones((2, 2), bool), "next_obs": nxt, "next_state": nstate,
+                 "next_masks": np.ones((2, 2), bool), "truncated": ends})
+        obs, state = nxt.copy(), nstate.copy()
+        # a reset whose first obs differs from the last next_obs by a zero's sign only, and one of state
+        obs[ends, 0, 0], state[ends] = -0.0, 0.5
+    ckpt = buf.state_dict()
+    assert "next_obs" not in ckpt["data"]
+    stored = ckpt["packed"]["next_obs"]["rows"]
+    assert len(stored) == (~ckpt["packed"]["next_obs"]["same"]).sum() < 0.25 * 40 * 2
+    back = StepBuffer(spec, capacity=2 * 40)
+    back.load_state_dict(ckpt)
+    for k, v in buf.all().items():
+        assert v.tobytes() == back.all()[k].tobytes(), k
+    old = {**ckpt, "data": {**ckpt["data"], **{k: v for k, v in buf.all().items() if k.startswith("next_")}}}
+    del old["packed"]
+    legacy = StepBuffer(spec, capacity=2 * 40)
+    legacy.load_state_dict(old)
+    assert all(v.tobytes() == legacy.all()[k].tobytes() for k, v in buf.all().items())
+
+
 def test_episode_tracker_flags_episode_starts_from_ends_and_restarts():
     tr = EpisodeTracker()
 
