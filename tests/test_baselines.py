@@ -292,6 +292,38 @@ def test_maddpg_critic_sees_all_actions_and_each_actor_only_its_own_observation(
     assert not torch.allclose(after[:, 0], before[:, 0]) and torch.equal(after[:, 1:], before[:, 1:])
 
 
+@pytest.mark.parametrize("hard", [False, True])
+def test_maddpg_policy_action_is_the_gumbel_sample_soft_or_one_hot_with_its_gradient(hard):
+    """gumbel_hard: the critic gets the one-hot argmax of the same Gumbel sample, gradients straight
+    through the soft one; off: the soft sample itself.  Both logged Q targets come from each update."""
+    spec = EnvSpec(2, 3, 4, gymnasium.spaces.Discrete(5))
+    learner = make_learner("maddpg", spec, {"actor_hidden": [8], "critic_hidden": [8], "gumbel_hard": hard}, seed=0)
+    logits = torch.randn(6, 2, 5, requires_grad=True)
+    learner.torch_gen.manual_seed(1)
+    a = learner._policy(logits)
+    learner.torch_gen.manual_seed(1)
+    soft = learner._gumbel_soft(logits.detach())
+    if hard:
+        assert torch.equal(a.detach(), torch.nn.functional.one_hot(soft.argmax(-1), 5).float())
+    else:
+        assert torch.allclose(a.detach(), soft) and (a.detach() < 1).all()
+    (g,) = torch.autograd.grad((a * torch.arange(5.0)).sum(), logits)
+    assert g.abs().sum() > 0  # the actor still gets a gradient through the one-hot
+    rng = np.random.default_rng(0)
+
+    def noise(*shape):
+        return rng.normal(size=(4, *shape)).astype(np.float32)
+
+    for _ in range(4):  # an update on random transitions logs the target at both inputs
+        learner.buffer.add({"obs": noise(2, 3), "state": noise(4), "masks": np.ones((4, 2), bool),
+                            "actions": rng.integers(0, 5, (4, 2)), "rewards": noise(2), "next_obs": noise(2, 3),
+                            "next_state": noise(4), "next_masks": np.ones((4, 2), bool),
+                            "terminated": np.zeros((4, 2), bool)})
+    logs = learner._update_once()
+    assert np.isfinite(logs["critic/q_next_soft"]) and np.isfinite(logs["critic/q_next_hard"])
+    assert logs["critic/q_next_soft"] != logs["critic/q_next_hard"]
+
+
 # ---------------------------------------------------------------------------- COMA: the counterfactual baseline
 
 

@@ -14,6 +14,13 @@ Environments", NeurIPS 2017), behind the shared learner interface.
   actor's action in the critic is the soft sample softmax(logits + g), temperature 1, also
   for the target actions; acting samples argmax(logits + g), i.e. from softmax(logits);
   greedy evaluation takes argmax(logits).  The code's regulariser 1e-3 mean(logits^2) is kept.
+  The authors' env took that soft vector as the action, so their critic trained on soft
+  vectors; ours stores the index acted on, so the critic trains on one-hot actions and meets
+  soft ones only in the target and the actor's gradient.  ``gumbel_hard`` (off by default, so
+  Table 6's runs stand) makes both one-hot too: the straight-through Gumbel-softmax (Jang et
+  al. 2017, Sec. 2.2), as EPyMARL's and maddpg-pytorch's MADDPG do.  Every update logs the
+  target critic's Q at the soft sample and at its one-hot argmax (``critic/q_next_soft`` and
+  ``critic/q_next_hard``), which says how far the soft input moves the target.
 * Box actions: a deterministic tanh actor mapped onto [low, high] with Gaussian
   exploration noise (DDPG); the code's Gaussian policy is not reproduced.
 * The authors' settings otherwise: Adam, gamma 0.95, tau 0.01 soft targets, batch 1024,
@@ -56,6 +63,9 @@ class MADDPGConfig(LearnerConfig):
     grad_clip: float = Field(0.5, gt=0, description="Max gradient norm (the authors' code).")
     gumbel_tau: float = Field(1.0, gt=0, description="Gumbel-softmax temperature (code: 1).")
     logit_reg: float = Field(1e-3, ge=0, description="Weight of mean(logits^2) in the actor loss (code: 1e-3).")
+    gumbel_hard: bool = Field(False, description="Discrete: the critic's policy actions (target and actor loss) "
+                              "one-hot, gradients straight through the soft sample; False: the soft sample, "
+                              "as the authors' code.")
     explore_noise: float = Field(0.1, ge=0, description="Gaussian exploration std for Box actions (normalised units).")
 
 
@@ -140,9 +150,19 @@ class MADDPG(Learner):
         u = torch.rand(logits.shape, generator=self.torch_gen).clamp_(1e-10, 1.0 - 1e-7)
         return torch.softmax((logits - torch.log(-torch.log(u))) / self.config.gumbel_tau, -1)
 
+    @staticmethod
+    def _one_hot_of(soft: Tensor) -> Tensor:
+        """The one-hot argmax of a soft sample, with the soft sample's gradient (straight-through)."""
+        hard = F.one_hot(soft.argmax(-1), soft.shape[-1]).to(soft.dtype)
+        return hard - soft.detach() + soft
+
     def _policy(self, out: Tensor) -> Tensor:
-        """Actor outputs -> the critic's action input: a Gumbel-softmax sample or tanh."""
-        return self._gumbel_soft(out) if self.spec.discrete else torch.tanh(out)
+        """Actor outputs -> the critic's action input: a Gumbel-softmax sample (one-hot with
+        ``gumbel_hard``) or tanh."""
+        if not self.spec.discrete:
+            return torch.tanh(out)
+        soft = self._gumbel_soft(out)
+        return self._one_hot_of(soft) if self.config.gumbel_hard else soft
 
     def _encode(self, actions: Tensor) -> Tensor:
         if self.spec.discrete:
@@ -181,9 +201,19 @@ class MADDPG(Learner):
         fm = mask.float()
 
         # ---- critics (Eq. 6)
+        diag = {}
         with torch.no_grad():
-            a_next = self._policy(self.actor_out(b["next_obs"], target=True))
-            q_next = self.q_values(b["next_state"], a_next, nmask, target=True)
+            out_next = self.actor_out(b["next_obs"], target=True)
+            if self.spec.discrete:  # the target at one sample, soft and one-hot; the config picks which counts
+                soft = self._gumbel_soft(out_next)
+                q_soft = self.q_values(b["next_state"], soft, nmask, target=True)
+                q_hard = self.q_values(b["next_state"], self._one_hot_of(soft), nmask, target=True)
+                q_next = q_hard if c.gumbel_hard else q_soft
+                fn = nmask.float()
+                diag = {"critic/q_next_soft": float((q_soft * fn).sum() / fn.sum().clamp_min(1.0)),
+                        "critic/q_next_hard": float((q_hard * fn).sum() / fn.sum().clamp_min(1.0))}
+            else:
+                q_next = self.q_values(b["next_state"], torch.tanh(out_next), nmask, target=True)
             y = b["rewards"] + c.gamma * (~b["terminated"]).float() * q_next
         a_taken = self._encode(b["actions"])
         q = self.q_values(b["state"], a_taken, mask)
@@ -214,7 +244,7 @@ class MADDPG(Learner):
         soft_update(self.critic_target, self.critic, c.tau)
         self.n_updates += 1
         return {"losses/critic": float(l_critic.detach()), "losses/actor": float(l_actor.detach()),
-                "critic/q_mean": float((q.detach() * fm).sum() / fm.sum().clamp_min(1.0))}
+                "critic/q_mean": float((q.detach() * fm).sum() / fm.sum().clamp_min(1.0)), **diag}
 
     # ------------------------------------------------------------------ state
 
