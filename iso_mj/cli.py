@@ -87,6 +87,9 @@ def _root() -> None:
     """iso-mj: MuJoCo multi-robot benchmark (worlds, intention labels, learners, replays)."""
 
 
+_EXPONENT_FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
+
+
 def parse_overrides(pairs: list[str] | None) -> dict[str, Any]:
     """`--set key=value` pairs as a dict; values are read as YAML (numbers, lists, bools).
     ConfigError (one line: which pair, what is wrong) for a pair that is not key=value or
@@ -99,7 +102,10 @@ def parse_overrides(pairs: list[str] | None) -> dict[str, Any]:
         if not sep or not key.strip():
             raise ConfigError(f"--set {pair!r}: expected key=value, e.g. --set max_steps=100")
         try:
-            out[key.strip()] = yaml.safe_load(value)
+            parsed = yaml.safe_load(value)
+            if isinstance(parsed, str) and _EXPONENT_FLOAT.fullmatch(parsed.strip()):
+                parsed = float(parsed)  # PyYAML (YAML 1.1) reads 1e-3 as a string; YAML 1.2 as a float
+            out[key.strip()] = parsed
         except yaml.YAMLError as error:
             problem = getattr(error, "problem", None) or str(error).splitlines()[0]
             raise ConfigError(

@@ -62,3 +62,11 @@ def test_help_and_algos_show_bracketed_text_that_rich_would_read_as_markup():
     assert settings.exit_code == 0 and "[s, o_i, id_i]" in settings.stdout
     helped = cli.invoke(app, ["gain", "train", "--help"], env={"COLUMNS": "200"})
     assert helped.exit_code == 0 and "W[h_i||h_j]" in helped.stdout
+
+
+def test_set_values_read_as_yaml_with_exponent_floats_as_numbers():
+    from iso_mj.cli import parse_overrides
+
+    got = parse_overrides(["lr=1e-3", "clip=2.5E+1", "hidden=[64, 64]", "name=1e3x", "on=true"])
+    assert got == {"lr": 0.001, "clip": 25.0, "hidden": [64, 64], "name": "1e3x", "on": True}
+    assert isinstance(got["lr"], float)  # PyYAML alone gives the string '1e-3'

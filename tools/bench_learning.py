@@ -40,10 +40,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from iso_mj.cli import parse_overrides  # noqa: E402  (the CLI's reading of --set pairs)
 
 # Per-learner settings on top of the learner's own defaults (stated in bench.json).
 BENCH_LEARNER: dict[str, dict] = {
@@ -92,10 +93,10 @@ def _mean_or_none(values: list) -> float | None:
 
 
 def parse_sets(pairs: list[str]) -> tuple[dict, dict]:
+    """`--set` pairs (read as the CLI reads them) split into learner and ``env.`` keys."""
     learner, env = {}, {}
-    for pair in pairs:
-        k, _, v = pair.partition("=")
-        (env if k.startswith("env.") else learner)[k.removeprefix("env.")] = yaml.safe_load(v)
+    for k, v in parse_overrides(pairs).items():
+        (env if k.startswith("env.") else learner)[k.removeprefix("env.")] = v
     return learner, env
 
 
