@@ -80,8 +80,12 @@ env:
     reward_delivery: 5.0
     reward_coop: 1.0
     reward_step: -0.01
+    reward_contact: 0.0
     reward_approach: 0.5
     reward_carry: 0.5
+    shaping_discount: 1.0
+    split_among_holders: false
+    hands_limit: false
 versions:
   iso_mj: 0.1.0
   checkpoint_format: '2'
