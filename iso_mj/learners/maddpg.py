@@ -20,7 +20,7 @@ Environments", NeurIPS 2017), behind the shared learner interface.
   Table 6's runs stand) makes both one-hot too: the straight-through Gumbel-softmax (Jang et
   al. 2017, Sec. 2.2), as EPyMARL's and maddpg-pytorch's MADDPG do.  Every update logs the
   target critic's Q at the soft sample and at its one-hot argmax (``critic/q_next_soft`` and
-  ``critic/q_next_hard``), which says how far the soft input moves the target.
+  ``critic/q_next_hard``, on 256 of the batch's rows), which says how far the soft input moves the target.
 * Box actions: a deterministic tanh actor mapped onto [low, high] with Gaussian
   exploration noise (DDPG); the code's Gaussian policy is not reproduced.
 * The authors' settings otherwise: Adam, gamma 0.95, tau 0.01 soft targets, batch 1024,
@@ -42,9 +42,12 @@ from pydantic import Field
 from torch import Tensor, nn
 
 from iso_mj.learners.base import ActOutput, EnvSpec, Learner, LearnerConfig, Transition, register
-from iso_mj.learners.offpolicy import StepBuffer, check_finite, run_due_updates, soft_update, transition_rows
+from iso_mj.learners.offpolicy import (StepBuffer, check_finite, masked_mean, run_due_updates, soft_update,
+                                      transition_rows)
 
 __all__ = ["MADDPG", "MADDPGConfig", "AgentwiseMLP"]
+
+DIAG_ROWS = 256  # batch rows on which the soft and one-hot targets are compared
 
 
 class MADDPGConfig(LearnerConfig):
@@ -204,14 +207,17 @@ class MADDPG(Learner):
         diag = {}
         with torch.no_grad():
             out_next = self.actor_out(b["next_obs"], target=True)
-            if self.spec.discrete:  # the target at one sample, soft and one-hot; the config picks which counts
+            if self.spec.discrete:
                 soft = self._gumbel_soft(out_next)
-                q_soft = self.q_values(b["next_state"], soft, nmask, target=True)
-                q_hard = self.q_values(b["next_state"], self._one_hot_of(soft), nmask, target=True)
-                q_next = q_hard if c.gumbel_hard else q_soft
-                fn = nmask.float()
-                diag = {"critic/q_next_soft": float((q_soft * fn).sum() / fn.sum().clamp_min(1.0)),
-                        "critic/q_next_hard": float((q_hard * fn).sum() / fn.sum().clamp_min(1.0))}
+                hard = self._one_hot_of(soft)
+                q_next = self.q_values(b["next_state"], hard if c.gumbel_hard else soft, nmask, target=True)
+                # the other input on DIAG_ROWS rows of the same sample: a whole second forward cost ~8 %
+                # of an update, for a diagnostic
+                k = slice(0, DIAG_ROWS)
+                q_other = self.q_values(b["next_state"][k], (soft if c.gumbel_hard else hard)[k], nmask[k], target=True)
+                q_soft, q_hard = (q_other, q_next[k]) if c.gumbel_hard else (q_next[k], q_other)
+                diag = {"critic/q_next_soft": float(masked_mean(q_soft, nmask[k])),
+                        "critic/q_next_hard": float(masked_mean(q_hard, nmask[k]))}
             else:
                 q_next = self.q_values(b["next_state"], torch.tanh(out_next), nmask, target=True)
             y = b["rewards"] + c.gamma * (~b["terminated"]).float() * q_next
