@@ -266,10 +266,11 @@ def test_qtran_constraint_losses_vanish_on_a_factorisable_game_and_not_on_a_non_
 # ---------------------------------------------------------------------------- MADDPG: who sees what
 
 
-def test_maddpg_critic_sees_all_actions_and_each_actor_only_its_own_observation():
+@pytest.mark.parametrize("shared", [False, True])
+def test_maddpg_critic_sees_all_actions_and_each_actor_only_its_own_observation(shared):
     N, d, S, A = 3, 5, 6, 4
     spec = EnvSpec(N, d, S, gymnasium.spaces.Discrete(A))
-    learner = make_learner("maddpg", spec, {"actor_hidden": [8], "critic_hidden": [8]}, seed=0)
+    learner = make_learner("maddpg", spec, {"actor_hidden": [8], "critic_hidden": [8], "shared_actor": shared}, seed=0)
     obs = torch.randn(2, N, d, requires_grad=True)
     out = learner.actor_out(obs)
     for i in range(N):
@@ -284,12 +285,22 @@ def test_maddpg_critic_sees_all_actions_and_each_actor_only_its_own_observation(
         (g,) = torch.autograd.grad(q[:, i].sum(), actions, retain_graph=True)
         for j in range(N):
             assert g[:, j].abs().sum() > 0, (i, j)  # critic i reads every agent's action
-    # separate networks per agent: perturbing actor 0's weights moves only agent 0's output
+    # separate networks per agent: perturbing actor 0's weights moves only agent 0's output;
+    # shared: one network, and perturbing the weights of its agent-0 id input does the same
+    first = learner.actor.layers[0].weight
+    assert first.shape == ((1, d + N, 8) if shared else (N, d, 8))
     with torch.no_grad():
         before = learner.actor_out(obs).clone()
-        learner.actor.layers[0].weight[0] += 1.0
+        if shared:
+            first[0, d] += 1.0  # the id column of agent 0
+        else:
+            first[0] += 1.0
         after = learner.actor_out(obs)
     assert not torch.allclose(after[:, 0], before[:, 0]) and torch.equal(after[:, 1:], before[:, 1:])
+    if shared:  # the same observation gives different agents different outputs only through the id
+        same = torch.randn(1, d).expand(N, d)[None]
+        out = learner.actor_out(same)[0]
+        assert not torch.allclose(out[0], out[1])
 
 
 @pytest.mark.parametrize("hard", [False, True])

@@ -4,6 +4,8 @@ Environments", NeurIPS 2017), behind the shared learner interface.
 * One actor mu_i(o_i) per agent and one centralised critic Q_i(x, a_1, ..., a_N) per agent
   (Section 4.1, Eq. 4-6), no parameter sharing: the N networks of each kind are evaluated
   together as one batched ensemble (``AgentwiseMLP``), but each has its own weights.
+  ``shared_actor`` (off by default) makes the actors one network with a one-hot agent id in
+  its input, as EPyMARL's MADDPG; the critics stay one per agent.
   x is the env's global state; an agent out of play gives a zero action and a presence
   flag 0 to the critics.  Actors and critics are [400, 300] ReLU MLPs (Table 6).
 * Critic (Eq. 6): L(theta_i) = E (Q_i(x, a) - y_i)^2,
@@ -43,7 +45,7 @@ from torch import Tensor, nn
 
 from iso_mj.learners.base import ActOutput, EnvSpec, Learner, LearnerConfig, Transition, register
 from iso_mj.learners.offpolicy import (StepBuffer, check_finite, masked_mean, run_due_updates, soft_update,
-                                      transition_rows)
+                                      transition_rows, with_agent_id)
 
 __all__ = ["MADDPG", "MADDPGConfig", "AgentwiseMLP"]
 
@@ -70,6 +72,9 @@ class MADDPGConfig(LearnerConfig):
                               "one-hot, gradients straight through the soft sample; False: the soft sample, "
                               "as the authors' code.")
     explore_noise: float = Field(0.1, ge=0, description="Gaussian exploration std for Box actions (normalised units).")
+    shared_actor: bool = Field(False, description="One actor for all agents, a one-hot agent id in its input "
+                               "(parameter sharing, as EPyMARL's MADDPG); each output still reads only its own "
+                               "o_i. False: one actor per agent, as the paper and the authors' code.")
 
 
 class AgentwiseLinear(nn.Module):
@@ -121,7 +126,9 @@ class MADDPG(Learner):
         if isinstance(spec.action_space, gymnasium.spaces.Box):
             self._low = torch.as_tensor(np.asarray(spec.action_space.low, np.float32).reshape(-1))
             self._high = torch.as_tensor(np.asarray(spec.action_space.high, np.float32).reshape(-1))
-        self.actor = AgentwiseMLP(N, d, tuple(c.actor_hidden), A)
+        # shared: one MLP (an ensemble of 1) over every agent's (o_i, id) row
+        self.actor = (AgentwiseMLP(1, d + N, tuple(c.actor_hidden), A) if c.shared_actor
+                      else AgentwiseMLP(N, d, tuple(c.actor_hidden), A))
         self.critic = AgentwiseMLP(N, S + N * (A + 1), tuple(c.critic_hidden), 1)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
@@ -134,8 +141,11 @@ class MADDPG(Learner):
     # ------------------------------------------------------------------ networks
 
     def actor_out(self, obs: Tensor, target: bool = False) -> Tensor:
-        """(M, N, d) -> (M, N, A): agent i's output reads o_i only."""
+        """(M, N, d) -> (M, N, A): agent i's output reads o_i only (and, shared, its id)."""
         net = self.actor_target if target else self.actor
+        if self.config.shared_actor:
+            M, N = obs.shape[:2]
+            return net(with_agent_id(obs, N).reshape(1, M * N, -1)).reshape(M, N, -1)
         return net(obs.transpose(0, 1)).transpose(0, 1)
 
     def q_values(self, state: Tensor, actions: Tensor, present: Tensor, target: bool = False) -> Tensor:
