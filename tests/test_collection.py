@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from iso_mj.cli import app
 from iso_mj.config import ConfigError
-from iso_mj.worlds.collection.task import BACKWARD, FORWARD, GRIP, LEFT, RELEASE, REWARD_TERMS, STOP
+from iso_mj.worlds.collection.task import BACKWARD, FORWARD, GRIP, LEFT, RELEASE, REWARD_TERMS, RIGHT, STOP
 from iso_mj.worlds.collection.heuristic import collection_heuristic
 from iso_mj.worlds.registry import presets
 from iso_mj.experiment.evaluation import run_episodes
@@ -288,6 +288,29 @@ def test_grip_or_release_with_nothing_in_reach_keeps_the_wheels_driving():
     env.step({"robot_0": LEFT, "robot_1": STOP})
     env.step({"robot_0": GRIP, "robot_1": STOP})  # the last motion command, now a turn, goes on
     np.testing.assert_allclose(env.data.ctrl[0:2], [-env.config.turn_torque, env.config.turn_torque])
+
+
+def test_observe_motion_shows_the_wheels_command_that_grip_and_release_keep():
+    """observe_motion appends the wheels' command, one-hot, after v1's columns, which stay as they were."""
+    moves = [FORWARD, FORWARD, GRIP, RELEASE, LEFT, GRIP, BACKWARD, STOP, RIGHT]
+    wheels = [FORWARD, FORWARD, FORWARD, FORWARD, LEFT, LEFT, BACKWARD, STOP, RIGHT]
+    runs = {}
+    for observe in (False, True):
+        env = make_env("collection", n_agents=2, observe_motion=observe)
+        obs, _ = env.reset(seed=0)
+        env.set_layout([[-2.0, -5.0], [-6.0, 6.0]], [0.0, 0.0], FAR)
+        obs = env._observations()
+        rows = [obs]
+        for action in moves:
+            obs, *_ = env.step({"robot_0": action, "robot_1": STOP})
+            rows.append(np.stack([obs["robot_0"], obs["robot_1"]]))
+        runs[observe] = np.stack(rows)
+    plain, seen = runs[False], runs[True]
+    assert seen.shape[-1] == plain.shape[-1] + 5
+    np.testing.assert_array_equal(seen[..., :-5], plain)  # v1's columns, the same trajectory
+    expected = np.eye(5)[[STOP] + wheels]
+    np.testing.assert_array_equal(seen[:, 0, -5:], expected)
+    np.testing.assert_array_equal(seen[:, 1, -5:], np.eye(5)[[STOP] * len(expected)])
 
 
 def _dock_heavy(first_only: bool = False, **config):
