@@ -131,12 +131,11 @@ from iso_mj.learners.base import (
     ActOutput,
     EnvSpec,
     Learner,
-    NonFiniteLossError,
     Transition,
     register,
 )
 from iso_mj.learners.gain_settings import ISOSettings
-from iso_mj.learners.offpolicy import run_due_updates
+from iso_mj.learners.offpolicy import check_finite, masked_mean, mlp, run_due_updates
 from iso_mj.models.gain import GAIN
 
 __all__ = ["ISOMAGCGReplay", "ISOMAGCGReplayConfig", "action_values", "expected_values", "mlp"]
@@ -172,15 +171,6 @@ class ISOMAGCGReplayConfig(ISOSettings):
     agent_id: bool = Field(True, description="One-hot agent id in the shared actor's input.")
 
 
-def mlp(inp: int, hidden: tuple[int, ...], out: int) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for h in hidden:
-        layers += [nn.Linear(inp, h), nn.ReLU()]
-        inp = h
-    layers.append(nn.Linear(inp, out))
-    return nn.Sequential(*layers)
-
-
 class CentralCritic(nn.Module):
     """Q_j(s, slots, presence) for every agent j: (M, S), (M, N, F), (M, N) -> (M, N)."""
 
@@ -213,7 +203,7 @@ def action_values(critic: Critic, state: Tensor, others: Tensor, p: Tensor, pres
 def expected_values(probs: Tensor, q_table: Tensor, present: Tensor) -> Tensor:
     """V_i = mean over the rows where i is in play of sum_a pi(a | o_i) Q_i(.., a_i = a, ..):
     probs, q_table (B, N, A), present (B, N) -> (N,)."""
-    return _masked_mean((probs * q_table).sum(-1), present, 0)
+    return masked_mean((probs * q_table).sum(-1), present, dim=0)
 
 
 class ReplayBuffer:
@@ -260,16 +250,6 @@ class ReplayBuffer:
         self.size, self.ptr = int(state["size"]), int(state["ptr"])
         for k, v in state["data"].items():
             self.data[k][: self.size] = v
-
-
-def _masked_mean(x: Tensor, m: Tensor, dim: int = 0) -> Tensor:
-    m = m.to(x.dtype)
-    return (x * m).sum(dim) / m.sum(dim).clamp_min(1.0)
-
-
-def _check(name: str, value: Tensor) -> None:
-    if not bool(torch.isfinite(value)):
-        raise NonFiniteLossError(name, float(value.detach()))
 
 
 @register("iso_magcg_replay", ISOMAGCGReplayConfig)
@@ -479,7 +459,7 @@ class ISOMAGCGReplay(Learner):
         slots = torch.cat([joint, p[None].expand(N, B, N, self.I)], -1)
         q_br = self.critic(state[None].expand(N, B, -1).reshape(N * B, -1), slots.reshape(N * B, N, -1),
                            mask[None].expand(N, B, N).reshape(N * B, N)).view(N, B, N)
-        return _masked_mean(q_br.diagonal(dim1=0, dim2=2), mask, 0), None  # Q1, as TD3
+        return masked_mean(q_br.diagonal(dim1=0, dim2=2), mask, dim=0), None  # Q1, as TD3
 
     def _update_once(self) -> dict[str, float]:
         cfg, N = self.config, self.N
@@ -492,7 +472,7 @@ class ISOMAGCGReplay(Learner):
         if self.gain is not None:
             out, p = self._intents(self.gain, obs, b["carry"], mask)
             l_intent, st = self.gain.loss(out, b["labels"], mask)
-            _check("intent", l_intent)
+            check_finite("intent", l_intent)
             metrics["losses/intent"], metrics["intent/ce"], metrics["intent/kl"] = float(l_intent.detach()), st["ce"], st["kl"]
             lab = mask & (b["labels"] >= 0)
             if bool(lab.any()):
@@ -513,8 +493,8 @@ class ISOMAGCGReplay(Learner):
         slots, present = mask_agents(torch.cat([self._encode_actions(b["actions"], mask), p_critic], -1), mask, ~present)
         q1 = self.critic(b["state"], slots, present)
         q2 = self.critic2(b["state"], slots, present)
-        l_q = _masked_mean((q1 - y) ** 2, fit, 0).sum() + _masked_mean((q2 - y) ** 2, fit, 0).sum()
-        _check("critic", l_q)
+        l_q = masked_mean((q1 - y) ** 2, fit, dim=0).sum() + masked_mean((q2 - y) ** 2, fit, dim=0).sum()
+        check_finite("critic", l_q)
         l_total = cfg.alpha1 * l_intent + cfg.alpha2 * l_q  # (3.3.3)
         self.critic_opt.zero_grad(set_to_none=True)
         if self.gain is not None:
@@ -526,9 +506,9 @@ class ISOMAGCGReplay(Learner):
             nn.utils.clip_grad_norm_(self.gain.parameters(), cfg.grad_clip)
             self.gain_opt.step()
         metrics["losses/critic"], metrics["losses/total"] = float(l_q.detach()), float(l_total.detach())
-        metrics["critic/q_mean"] = float(_masked_mean(q1.detach(), fit, 0).mean())
-        metrics["critic/q2_mean"] = float(_masked_mean(q2.detach(), fit, 0).mean())
-        metrics["critic/target_mean"] = float(_masked_mean(y, fit, 0).mean())
+        metrics["critic/q_mean"] = float(masked_mean(q1.detach(), fit, dim=0).mean())
+        metrics["critic/q2_mean"] = float(masked_mean(q2.detach(), fit, dim=0).mean())
+        metrics["critic/target_mean"] = float(masked_mean(y, fit, dim=0).mean())
         metrics["critic/masked_fraction"] = float((mask & ~fit).sum() / mask.sum().clamp_min(1))
 
         # ---- AGEA: contributions and weights from coalition values of min(Q1, Q2) (3.4.1)
@@ -538,7 +518,7 @@ class ISOMAGCGReplay(Learner):
         with torch.no_grad():
             slots_pi = torch.cat([self._policy_action(logits) * mask[..., None], p_a], -1)
             v_full, v_wo = coalition_values(self.q_min, b["state"], slots_pi, mask)
-            v_i = _masked_mean(self.q_min(b["state"], slots_pi, mask), mask, 0)  # V_i under greedy pi
+            v_i = masked_mean(self.q_min(b["state"], slots_pi, mask), mask, dim=0)  # V_i under greedy pi
             c = contributions(v_full, v_wo, mask, cfg.agea_eps)
             active = mask.any(0)
             if cfg.agea:
@@ -553,17 +533,17 @@ class ISOMAGCGReplay(Learner):
             pi, pi_hat = torch.softmax(logits, -1), torch.softmax(hat_logits, -1)
         else:
             pi, pi_hat = torch.tanh(logits), torch.tanh(hat_logits)
-        dist2 = _masked_mean(((pi - pi_hat) ** 2).sum(-1), mask, 0)  # (N,) ||pi_i - pi_hat_i||^2
+        dist2 = masked_mean(((pi - pi_hat) ** 2).sum(-1), mask, dim=0)  # (N,) ||pi_i - pi_hat_i||^2
         l_actor = -(w * v_br).sum() + 0.5 * cfg.agea_mu * dist2.sum()
         if self.spec.discrete:
             ent = -(pi * torch.log_softmax(logits, -1)).sum(-1)
-            entropy = _masked_mean(ent.reshape(-1), mask.reshape(-1), 0)
+            entropy = masked_mean(ent.reshape(-1), mask.reshape(-1), dim=0)
             if cfg.entropy_coef > 0:
                 l_actor = l_actor - cfg.entropy_coef * entropy
             metrics["actor/entropy"] = float(entropy.detach())
             best = (logits.detach().argmax(-1) == q_table.argmax(-1)).float()
-            metrics["actor/greedy_is_best"] = float(_masked_mean(best.reshape(-1), mask.reshape(-1), 0))
-        _check("actor", l_actor)
+            metrics["actor/greedy_is_best"] = float(masked_mean(best.reshape(-1), mask.reshape(-1), dim=0))
+        check_finite("actor", l_actor)
         self.actor_opt.zero_grad(set_to_none=True)
         l_actor.backward()
         nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip)

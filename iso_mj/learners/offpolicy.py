@@ -68,9 +68,12 @@ def mlp(inp: int, hidden: tuple[int, ...], out: int) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
-def masked_mean(x: Tensor, m: Tensor) -> Tensor:
+def masked_mean(x: Tensor, m: Tensor, dim: int | None = None) -> Tensor:
+    """The mean of x where m holds, over every element (dim None) or along `dim`; 0 where m never holds."""
     m = m.to(x.dtype)
-    return (x * m).sum() / m.sum().clamp_min(1.0)
+    if dim is None:
+        return (x * m).sum() / m.sum().clamp_min(1.0)
+    return (x * m).sum(dim) / m.sum(dim).clamp_min(1.0)
 
 
 def check_finite(name: str, value: Tensor) -> None:
