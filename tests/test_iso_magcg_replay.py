@@ -225,6 +225,21 @@ def test_state_dict_round_trip():
     assert a.update() == b.update()
 
 
+def test_a_checkpoint_with_the_old_flat_replay_ring_is_refused_by_name_and_its_policy_still_loads():
+    a = fed(seed=1)
+    state = a.state_dict()
+    rows = len(a.buffer)
+    state["buffer"] = {"size": rows, "ptr": rows, "data": {"obs": np.zeros((rows, N, D), np.float32)}}  # the old format
+    b = make_learner("iso_magcg_replay", spec(), TINY, seed=99)
+    untouched = [p.clone() for p in b.actor.parameters()]
+    with pytest.raises(ValueError, match="flat format of before 2026-12-22, which cannot be resumed"):
+        b.load_state_dict(state)
+    assert all(torch.equal(p0, p1) for p0, p1 in zip(untouched, b.actor.parameters()))  # refused before loading
+    b.load_state_dict({**state, "buffer": None})  # what evaluation loads (checkpoints.policy_from_payload)
+    for pa, pb in zip(a.actor.parameters(), b.actor.parameters()):
+        torch.testing.assert_close(pa, pb)
+
+
 # ---------------------------------------------------------------------------- issue 12's mends
 
 

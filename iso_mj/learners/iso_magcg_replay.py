@@ -135,7 +135,7 @@ from iso_mj.learners.base import (
     register,
 )
 from iso_mj.learners.gain_settings import ISOSettings
-from iso_mj.learners.offpolicy import check_finite, masked_mean, mlp, run_due_updates
+from iso_mj.learners.offpolicy import StepBuffer, check_finite, masked_mean, mlp, run_due_updates
 from iso_mj.models.gain import GAIN
 
 __all__ = ["ISOMAGCGReplay", "ISOMAGCGReplayConfig", "action_values", "expected_values", "mlp"]
@@ -206,52 +206,6 @@ def expected_values(probs: Tensor, q_table: Tensor, present: Tensor) -> Tensor:
     return masked_mean((probs * q_table).sum(-1), present, dim=0)
 
 
-class ReplayBuffer:
-    """Ring buffer of Transitions (one row = one world step, all N slots). The GRU carry is
-    stored as float16 (the stored-state recipe of R2D2; it is refreshed only by new data)."""
-
-    FIELDS = ("obs", "state", "masks", "actions", "rewards", "next_obs", "next_state", "next_masks",
-              "terminated", "labels", "carry")
-
-    def __init__(self, capacity: int, spec: EnvSpec, hidden: int):
-        N, d, S = spec.n_agents, spec.obs_dim, spec.state_dim
-        act_shape = (N,) if spec.discrete else (N, spec.action_dim)
-        self.capacity, self.size, self.ptr = capacity, 0, 0
-        self.data = {
-            "obs": np.zeros((capacity, N, d), np.float32),
-            "state": np.zeros((capacity, S), np.float32),
-            "masks": np.zeros((capacity, N), bool),
-            "actions": np.zeros((capacity, *act_shape), np.int64 if spec.discrete else np.float32),
-            "rewards": np.zeros((capacity, N), np.float32),
-            "next_obs": np.zeros((capacity, N, d), np.float32),
-            "next_state": np.zeros((capacity, S), np.float32),
-            "next_masks": np.zeros((capacity, N), bool),
-            "terminated": np.zeros((capacity, N), bool),
-            "labels": np.full((capacity, N), -1, np.int64),
-            "carry": np.zeros((capacity, N, hidden), np.float16),
-        }
-
-    def add(self, rows: dict[str, np.ndarray]) -> None:
-        B = len(rows["obs"])
-        idx = (self.ptr + np.arange(B)) % self.capacity
-        for k, v in rows.items():
-            self.data[k][idx] = v
-        self.ptr = int((self.ptr + B) % self.capacity)
-        self.size = int(min(self.capacity, self.size + B))
-
-    def sample(self, rng: np.random.Generator, batch: int) -> dict[str, np.ndarray]:
-        idx = rng.integers(0, self.size, size=batch)
-        return {k: v[idx] for k, v in self.data.items()}
-
-    def state_dict(self) -> dict:
-        return {"size": self.size, "ptr": self.ptr, "data": {k: v[: self.size].copy() for k, v in self.data.items()}}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.size, self.ptr = int(state["size"]), int(state["ptr"])
-        for k, v in state["data"].items():
-            self.data[k][: self.size] = v
-
-
 @register("iso_magcg_replay", ISOMAGCGReplayConfig)
 class ISOMAGCGReplay(Learner):
     """The paper's Algorithm 1 with issue 12's mends; see the module docstring."""
@@ -293,7 +247,8 @@ class ISOMAGCGReplay(Learner):
         self.critic_opt = torch.optim.Adam(itertools.chain(self.critic.parameters(), self.critic2.parameters()),
                                            lr=cfg.lr_critic)
 
-        self.buffer = ReplayBuffer(cfg.buffer_size, spec, cfg.gain_hidden if cfg.gain else 1)
+        self.buffer = StepBuffer(spec, capacity=cfg.buffer_size, carry_dim=cfg.gain_hidden if cfg.gain else 0,
+                                 labels=True)
         self._eye = torch.eye(N)
         self._due = 0.0
         self.n_updates = 0
@@ -393,16 +348,17 @@ class ISOMAGCGReplay(Learner):
     # ------------------------------------------------------------------ learning
 
     def ready(self) -> bool:
-        return self.buffer.size >= max(self.config.learning_starts, 1)
+        return len(self.buffer) >= max(self.config.learning_starts, 1)
 
     def update(self) -> dict[str, float]:
         """Run the gradient updates due since the last call; mean metrics, {} if none."""
         return run_due_updates(self, self.ready())
 
     def _batch(self) -> dict[str, Tensor]:
-        raw = self.buffer.sample(self.np_rng, self.config.batch_size)
+        raw = self.buffer.sample_rows(self.np_rng, self.config.batch_size)
         b = {k: torch.as_tensor(v) for k, v in raw.items()}
-        b["carry"] = b["carry"].float()
+        if "carry" in b:
+            b["carry"] = b["carry"].float()
         return b
 
     def critic_masks(self, mask: Tensor) -> tuple[Tensor, Tensor]:
@@ -608,6 +564,11 @@ class ISOMAGCGReplay(Learner):
         }
 
     def load_state_dict(self, state: dict) -> None:
+        if state.get("buffer") is not None and "ptr" in state["buffer"]:  # checked before anything loads
+            # the flat ring of before 2026-12-22, which did not record the world count
+            raise ValueError("this iso_magcg_replay checkpoint holds its replay buffer in the flat format of "
+                             "before 2026-12-22, which cannot be resumed; its policy still loads for "
+                             "evaluation (iso-mj env --checkpoint), or train anew")
         for k, m in self._modules().items():
             m.load_state_dict(state["modules"][k])
         for k, o in self._optims().items():

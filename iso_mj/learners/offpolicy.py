@@ -1,11 +1,12 @@
-"""Pieces the baseline learners share (QMIX, QTRAN, MADDPG, COMA), written once.
+"""Pieces the off-policy learners share (QMIX, QTRAN, MADDPG, COMA, ROMA, ISO-MAGCG's replay
+variant), written once.
 
 * ``StepBuffer``: a time-major ring of the runner's Transition batches, (T, B, ...) arrays
   (T steps of B worlds, N agent slots each), with a per-step ``first`` flag (the step
   starts an episode) and the learner's carry that went into ``act``.  It gives contiguous
   windows of L steps of one world (``sample_windows``: (L, M, ...) arrays, M windows) for
-  recurrent learners, single transitions (L = 1) for feed-forward ones, and the whole
-  ring (``all``) for on-policy rollouts.  A window may cross an episode boundary: the
+  recurrent learners, single transitions (L = 1, or ``sample_rows``) for feed-forward ones,
+  and the whole ring (``all``) for on-policy rollouts.  A window may cross an episode boundary: the
   ``first`` flags say where the recurrent state restarts, and every step keeps its own
   ``next_obs``/``next_state``, so targets never read across a boundary.
 * ``AgentRNN``: the per-agent recurrent network of pymarl's QMIX/QTRAN/COMA agents
@@ -159,14 +160,14 @@ class StepBuffer:
 
     B is fixed by the first ``add`` (the runner's world count).  The ring holds ``steps`` steps,
     or, given ``capacity`` in transitions instead, capacity // B steps (at least ``min_steps``).
-    ``carry_dim`` 0 stores no carry.
+    ``carry_dim`` 0 stores no carry; ``labels`` adds the (T, B, N) intent labels (-1: none).
     """
 
     def __init__(self, spec: EnvSpec, capacity: int | None = None, steps: int | None = None,
-                 carry_dim: int = 0, min_steps: int = 1):
+                 carry_dim: int = 0, min_steps: int = 1, labels: bool = False):
         if (capacity is None) == (steps is None):
             raise ValueError("StepBuffer: give exactly one of capacity (transitions) or steps")
-        self.spec, self.carry_dim = spec, int(carry_dim)
+        self.spec, self.carry_dim, self.labels = spec, int(carry_dim), bool(labels)
         self.capacity, self.min_steps = capacity, int(min_steps)
         self.steps = int(steps) if steps is not None else 0
         self.B: int | None = None
@@ -187,8 +188,10 @@ class StepBuffer:
             "first": np.zeros((T, B), bool),
         }
         if self.carry_dim:
-            # float16 like ISO-MAGCG's buffer: a stored start state, refreshed by new data only
+            # float16: a stored start state (R2D2's recipe), refreshed by new data only
             self.data["carry"] = np.zeros((T, B, N, self.carry_dim), np.float16)
+        if self.labels:
+            self.data["labels"] = np.full((T, B, N), -1, np.int64)
 
     def add(self, rows: dict[str, np.ndarray]) -> None:
         B = len(rows["obs"])
@@ -216,6 +219,12 @@ class StepBuffer:
         world = rng.integers(0, self.B, size=batch)
         t = self._time_index(start[None, :] + np.arange(L)[:, None])  # (L, M)
         return {k: v[t, world[None, :]] for k, v in self.data.items()}
+
+    def sample_rows(self, rng: np.random.Generator, batch: int) -> dict[str, np.ndarray]:
+        """`batch` single transitions, uniform over the (step, world) rows held: (M, ...) arrays.
+        One draw per row (ISO-MAGCG's replay stream; sample_windows draws two)."""
+        t, world = np.divmod(rng.integers(0, self.size * self.B, size=batch), self.B)
+        return {k: v[t, world] for k, v in self.data.items()}
 
     def all(self) -> dict[str, np.ndarray]:
         """Every step held, oldest first: (T, B, ...)."""
