@@ -1,0 +1,36 @@
+"""Diagnostics under tools/ on real (tiny) run folders."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+from iso_mj import make_env
+from iso_mj.experiment.runner import train
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def tool(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "tools" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_per_robot_success_rates_bound_the_team_success(tmp_path):
+    per_robot = tool("per_robot_success")
+    run = {"steps": 64, "num_envs": 1, "eval_every": 64, "eval_episodes": 1}
+    train(lambda i: make_env("navigation", n_agents=3, max_steps=40), "mappo", run,
+          {"actor_hidden": [8], "critic_hidden": [8], "rollout_length": 32}, out=tmp_path / "nav")
+    rates, tsr = per_robot.reach_rates(tmp_path / "nav", episodes=3, seed=1000, sampled=False)
+    assert rates.shape == (3,) and ((0 <= rates) & (rates <= 1)).all()
+    assert tsr <= rates.min()  # a team success needs every robot at its target
+    train(lambda i: make_env("collection", n_agents=2, max_steps=20), "mappo", run,
+          {"actor_hidden": [8], "critic_hidden": [8], "rollout_length": 32}, out=tmp_path / "col")
+    with pytest.raises(SystemExit, match="trained on collection"):
+        per_robot.reach_rates(tmp_path / "col", episodes=1, seed=0, sampled=False)
+    with pytest.raises(SystemExit, match="not found"):
+        per_robot.reach_rates(tmp_path / "none", episodes=1, seed=0, sampled=False)
