@@ -303,6 +303,23 @@ def test_maddpg_critic_sees_all_actions_and_each_actor_only_its_own_observation(
         assert not torch.allclose(out[0], out[1])
 
 
+def test_a_maddpg_checkpoint_from_before_shared_actor_loads_with_one_actor_per_agent():
+    # Checkpoints written before MADDPGConfig.shared_actor existed lack the key; their actors were unshared.
+    from iso_mj.experiment.checkpoints import learner_from_checkpoint
+
+    spec = EnvSpec(3, 5, 6, gymnasium.spaces.Discrete(4))
+    old = make_learner("maddpg", spec, {"actor_hidden": [8], "critic_hidden": [8], "shared_actor": False}, seed=0)
+    config = old.config.model_dump()
+    del config["shared_actor"]
+    payload = {"spec": spec.to_dict(), "learner": "maddpg", "learner_config": config, "seed": 0,
+               "learner_state": old.state_dict(include_buffer=False)}
+    back = learner_from_checkpoint(payload)
+    assert not back.config.shared_actor and back.actor.layers[0].weight.shape == (3, 5, 8)
+    assert make_learner("maddpg", spec, {}, seed=0).config.shared_actor  # the default now
+    obs = torch.randn(2, 3, 5)
+    assert torch.equal(back.actor_out(obs), old.actor_out(obs))
+
+
 @pytest.mark.parametrize("hard", [False, True])
 def test_maddpg_policy_action_is_the_gumbel_sample_soft_or_one_hot_with_its_gradient(hard):
     """gumbel_hard: the critic gets the one-hot argmax of the same Gumbel sample, gradients straight

@@ -1,11 +1,14 @@
 """MADDPG (Lowe et al., "Multi-Agent Actor-Critic for Mixed Cooperative-Competitive
 Environments", NeurIPS 2017), behind the shared learner interface.
 
-* One actor mu_i(o_i) per agent and one centralised critic Q_i(x, a_1, ..., a_N) per agent
-  (Section 4.1, Eq. 4-6), no parameter sharing: the N networks of each kind are evaluated
-  together as one batched ensemble (``AgentwiseMLP``), but each has its own weights.
-  ``shared_actor`` (off by default) makes the actors one network with a one-hot agent id in
-  its input, as EPyMARL's MADDPG; the critics stay one per agent.
+* An actor mu_i(o_i) and one centralised critic Q_i(x, a_1, ..., a_N) per agent (Section
+  4.1, Eq. 4-6).  The critics have their own weights each: the N networks are evaluated
+  together as one batched ensemble (``AgentwiseMLP``).  The actors are one network with a
+  one-hot agent id in its input (``shared_actor``, the default since 2026-12-22, as EPyMARL's
+  MADDPG), so mu_i still reads only o_i; ``shared_actor=False`` gives each agent its own
+  actor, as the paper and the authors' code.  Why the default moved: on navigation n = 4
+  the unshared actors reached greedy TSR 0.5 within 1M on 2 of 3 seeds, the shared one on
+  3 of 3 (README).
   x is the env's global state; an agent out of play gives a zero action and a presence
   flag 0 to the critics.  Actors and critics are [400, 300] ReLU MLPs (Table 6).
 * Critic (Eq. 6): L(theta_i) = E (Q_i(x, a) - y_i)^2,
@@ -35,6 +38,7 @@ from __future__ import annotations
 
 import copy
 import math
+from typing import ClassVar
 
 import gymnasium
 import numpy as np
@@ -72,9 +76,11 @@ class MADDPGConfig(LearnerConfig):
                               "one-hot, gradients straight through the soft sample; False: the soft sample, "
                               "as the authors' code.")
     explore_noise: float = Field(0.1, ge=0, description="Gaussian exploration std for Box actions (normalised units).")
-    shared_actor: bool = Field(False, description="One actor for all agents, a one-hot agent id in its input "
+    shared_actor: bool = Field(True, description="One actor for all agents, a one-hot agent id in its input "
                                "(parameter sharing, as EPyMARL's MADDPG); each output still reads only its own "
-                               "o_i. False: one actor per agent, as the paper and the authors' code.")
+                               "o_i. False: one actor per agent, as the paper and the authors' code (greedy TSR "
+                               "0.5 on navigation n = 4 within 1M on 2 of 3 seeds; shared: 3 of 3, README).")
+    added_fields: ClassVar[dict] = {"shared_actor": False}  # runs before 2026-12-22 had one actor per agent
 
 
 class AgentwiseLinear(nn.Module):
