@@ -118,7 +118,7 @@ def main() -> int:
 
     mode = "sampled" if args.sampled else "greedy"
     print(f"\n{mode}, {args.episodes} episodes: TSR {successes / args.episodes:.2f}, "
-          f"{delivered / args.episodes:.1f} of {env_cfg['n_resources']} resources delivered a episode")
+          f"{delivered / args.episodes:.1f} of {env_cfg['n_resources']} resources delivered an episode")
     print(f"from step {args.late} on, robots holding nothing ({free_steps} robot-steps): still {share(free_still, free_steps)} "
           f"(jammed, another robot within {CROWD} m: {share(free_jammed, free_steps)}; parked alone while a resource needs "
           f"a hand: {share(free_parked, free_steps)}); actions: {mix(free_mix)}")

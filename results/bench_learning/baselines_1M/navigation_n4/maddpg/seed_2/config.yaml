@@ -17,7 +17,9 @@ learner_config:
   grad_clip: 0.5
   gumbel_tau: 1.0
   logit_reg: 0.001
+  gumbel_hard: false
   explore_noise: 0.1
+  shared_actor: true
 run:
   steps: 1000000
   seed: 2
