@@ -23,7 +23,6 @@ The figures in the closing notes' behaviour checks come from this tool.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -46,21 +45,17 @@ def main() -> int:
     ap.add_argument("--late", type=int, default=100, help="count steps from this one on")
     args = ap.parse_args()
 
-    from iso_mj.experiment.checkpoints import load_policy
-    from iso_mj.worlds import make_env
+    from iso_mj.experiment.checkpoints import CheckpointError, load_policy, open_run
     from iso_mj.worlds.collection.task import GRIP, RELEASE
 
     assert ACTIONS[GRIP] == "grip" and ACTIONS[RELEASE] == "release", "ACTIONS must follow the world's action ids"
 
-    config_path, checkpoint = args.run / "config.json", args.run / "checkpoint.pt"
-    for path in (config_path, checkpoint):
-        if not path.is_file():
-            sys.exit(f"{path} not found: give a run folder with config.json and checkpoint.pt")
-    saved = json.loads(config_path.read_text())["env"]
-    if not saved["name"].startswith("collection"):
-        sys.exit(f"{args.run} was trained on {saved['name']}; this tool reads collection runs")
-    env_cfg = {k: v for k, v in saved["config"].items() if k != "seed"}
-    env = make_env("collection", **env_cfg)
+    try:
+        saved, checkpoint, env = open_run(args.run)
+    except CheckpointError as error:
+        sys.exit(str(error))
+    if not saved["env"]["name"].startswith("collection"):
+        sys.exit(f"{args.run} was trained on {saved['env']['name']}; this tool reads collection runs")
     policy = load_policy(checkpoint, env, explore=args.sampled)
 
     n_actions = len(ACTIONS)
@@ -118,7 +113,7 @@ def main() -> int:
 
     mode = "sampled" if args.sampled else "greedy"
     print(f"\n{mode}, {args.episodes} episodes: TSR {successes / args.episodes:.2f}, "
-          f"{delivered / args.episodes:.1f} of {env_cfg['n_resources']} resources delivered an episode")
+          f"{delivered / args.episodes:.1f} of {env.config.n_resources} resources delivered an episode")
     print(f"from step {args.late} on, robots holding nothing ({free_steps} robot-steps): still {share(free_still, free_steps)} "
           f"(jammed, another robot within {CROWD} m: {share(free_jammed, free_steps)}; parked alone while a resource needs "
           f"a hand: {share(free_parked, free_steps)}); actions: {mix(free_mix)}")

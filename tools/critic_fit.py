@@ -28,7 +28,6 @@ The COMA, QTRAN and MADDPG figures in the README (2026-12-22) come from this too
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -74,20 +73,16 @@ PER_ROBOT = ("maddpg",)  # values and returns per robot, not the team's
 def fit(run: Path, episodes: int, seed: int) -> dict:
     import torch
 
-    from iso_mj.experiment.checkpoints import learner_from_checkpoint, load_checkpoint
-    from iso_mj.worlds import make_env
+    from iso_mj.experiment.checkpoints import CheckpointError, learner_from_checkpoint, load_checkpoint, open_run
 
-    config_path, checkpoint = run / "config.json", run / "checkpoint.pt"
-    for path in (config_path, checkpoint):
-        if not path.is_file():
-            sys.exit(f"{path} not found: give a run folder with config.json and checkpoint.pt")
-    saved = json.loads(config_path.read_text())
+    try:
+        saved, checkpoint, env = open_run(run)  # the versioned world id: a moved version is refused
+    except CheckpointError as error:
+        sys.exit(str(error))
     algo = saved["learner"]
     if algo not in SUPPORTED:
         sys.exit(f"{run} is a {algo} run; this tool reads the joint values of {', '.join(SUPPORTED)}")
     learner = learner_from_checkpoint(load_checkpoint(checkpoint))
-    # the versioned id (navigation_v0): make_env refuses a world whose version has moved on
-    env = make_env(saved["env"]["name"], **{k: v for k, v in saved["env"]["config"].items() if k != "seed"})
     agents = env.possible_agents
     start = int(env.action_space(agents[0]).start)
     blank = np.zeros(env.observation_space(agents[0]).shape, np.float32)

@@ -12,7 +12,6 @@ trained on, and episode e resets with seed + e.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from pathlib import Path
@@ -22,20 +21,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from iso_mj.experiment.checkpoints import load_policy  # noqa: E402
-from iso_mj.worlds import make_env  # noqa: E402
+from iso_mj.experiment.checkpoints import CheckpointError, load_policy, open_run  # noqa: E402
 
 
 def reach_rates(run: Path, episodes: int, seed: int, sampled: bool) -> tuple[np.ndarray, float]:
     """(N,) the share of episodes in which each robot reached its target, and the team's TSR."""
-    config_path, checkpoint = run / "config.json", run / "checkpoint.pt"
-    for path in (config_path, checkpoint):
-        if not path.is_file():
-            sys.exit(f"{path} not found: give a run folder with config.json and checkpoint.pt")
-    saved = json.loads(config_path.read_text())["env"]
-    if not saved["name"].startswith("navigation"):
-        sys.exit(f"{run} was trained on {saved['name']}; this tool reads navigation runs")
-    env = make_env("navigation", **{k: v for k, v in saved["config"].items() if k != "seed"})
+    try:
+        saved, checkpoint, env = open_run(run)
+    except CheckpointError as error:
+        sys.exit(str(error))
+    if not saved["env"]["name"].startswith("navigation"):
+        sys.exit(f"{run} was trained on {saved['env']['name']}; this tool reads navigation runs")
     policy = load_policy(checkpoint, env, explore=sampled)
     reached = np.zeros((episodes, env.n_agents), bool)
     success = np.zeros(episodes, bool)

@@ -20,6 +20,7 @@ other type (TypeError naming where it is), so every file it writes can be loaded
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import Any
@@ -36,7 +37,7 @@ from iso_mj.safe_load import safe_torch_load
 FORMAT = "iso-mj-run-checkpoint"
 VERSION = 2  # 2: weights-only (tensors and plain values); 1 was a full pickle
 
-__all__ = ["CheckpointError", "CheckpointPolicy", "load_checkpoint", "load_policy", "save_checkpoint"]
+__all__ = ["CheckpointError", "CheckpointPolicy", "load_checkpoint", "load_policy", "open_run", "save_checkpoint"]
 
 _ARRAY, _SCALAR = "__ndarray__", "__npscalar__"
 _PLAIN = (str, int, float, bool, type(None))
@@ -179,3 +180,20 @@ def load_policy(path: str | os.PathLike, env=None, explore: bool = False) -> Che
     if env is not None:
         check_fits(EnvSpec.from_dict(payload["spec"]), env, path)
     return policy_from_payload(payload, explore)
+
+
+def open_run(folder: str | os.PathLike) -> tuple[dict[str, Any], Path, Any]:
+    """A run folder's saved config (config.json), its checkpoint's path and a fresh env of the
+    world and config it trained on, for diagnostics that replay a trained policy.  The env is
+    made from the versioned id (navigation_v0), so a world whose version has moved on is
+    refused; CheckpointError names a missing file."""
+    folder = Path(folder)
+    config_path, checkpoint = folder / "config.json", folder / "checkpoint.pt"
+    for path in (config_path, checkpoint):
+        if not path.is_file():
+            raise CheckpointError(f"{path} not found: give a run folder with config.json and checkpoint.pt")
+    saved = json.loads(config_path.read_text())
+    from iso_mj.worlds import make_env  # only here: loading a checkpoint needs no world
+
+    env_cfg = {k: v for k, v in saved["env"]["config"].items() if k != "seed"}
+    return saved, checkpoint, make_env(saved["env"]["name"], **env_cfg)
