@@ -17,13 +17,14 @@ from iso_mj.cli import app
 from iso_mj.worlds import make_env
 from iso_mj.worlds.registry import WORLDS
 from iso_mj.envs.wrappers import DiscretiseActions
-from iso_mj.experiment.runner import Callback, train
+from iso_mj.experiment.runner import train
 from iso_mj.experiment.adapt import adapt_env, adapt_factory
 from iso_mj.learners.base import LEARNERS, EnvSpec, Transition, make_learner
 from iso_mj.learners.coma import COMACritic, counterfactual_advantage
 from iso_mj.learners.offpolicy import EpisodeTracker, EpsilonSchedule, StepBuffer
 from iso_mj.learners.qmix import QMixer
 from iso_mj.learners.qtran import constraint_losses
+from resume_helpers import Kill, KillAt, curve
 
 BASELINES = ("qmix", "qtran", "maddpg", "coma", "mat", "roma")
 
@@ -39,23 +40,6 @@ TINY = {
     "roma": dict(rnn_hidden=8, hypernet_hidden=8, mixing_embed=4, role_dim=8, role_hidden=8, batch_size=4, seq_len=6,
                  learning_starts=16, update_every=8, buffer_size=400, target_update_every=3, epsilon_anneal_steps=60),
 }
-
-
-class Kill(Exception):
-    pass
-
-
-class KillAt(Callback):
-    def __init__(self, at: int):
-        self.at = at
-
-    def on_eval(self, record):
-        if record["eval"] == self.at:
-            raise Kill()
-
-
-def curve(path: Path) -> list[dict]:
-    return [json.loads(line) for line in (path / "metrics.jsonl").read_text().splitlines()]
 
 
 # ---------------------------------------------------------------------------- every learner x every world

@@ -15,10 +15,11 @@ from pettingzoo import ParallelEnv
 from iso_mj.config import ConfigError
 from iso_mj.worlds import make_env
 from iso_mj.worlds.registry import WORLDS
-from iso_mj.experiment.runner import SUMMARY_KEYS, Callback, env_spec, train
+from iso_mj.experiment.runner import SUMMARY_KEYS, env_spec, train
 from iso_mj.learners.base import LEARNERS, Transition, learner_config, make_learner
 from iso_mj.learners.ippo import IPPO
 from iso_mj.learners.mappo import MAPPO, continuation, gae
+from resume_helpers import Kill, KillAt, curve
 
 ALGOS = ["mappo", "ippo"]
 TINY = dict(actor_hidden=[16], critic_hidden=[16], rollout_length=16, epochs=2, minibatches=2)
@@ -119,23 +120,6 @@ def test_runs_end_to_end_on_every_world(algo, world, tmp_path):
 # ---------------------------------------------------------------------------
 # Resume
 # ---------------------------------------------------------------------------
-
-
-class Kill(Exception):
-    pass
-
-
-class KillAt(Callback):
-    def __init__(self, at: int):
-        self.at = at
-
-    def on_eval(self, record):
-        if record["eval"] == self.at:
-            raise Kill()
-
-
-def curve(path: Path) -> list[dict]:
-    return [json.loads(line) for line in (path / "metrics.jsonl").read_text().splitlines()]
 
 
 @pytest.mark.parametrize("algo,world", [("mappo", "navigation"), ("ippo", "defense")])  # Discrete, Box

@@ -29,6 +29,7 @@ from iso_mj.experiment.runner import SUMMARY_KEYS, Callback, RunError, Runner, t
 # ISO-MAGCG, whose buffer the NaN test poisons; it is called iso_magcg_replay once the
 # on-policy ISO-MAGCG takes the name iso_magcg.
 from iso_mj.learners import base as _learners  # noqa: E402
+from resume_helpers import Kill, KillAt, curve
 
 ALGO = "iso_magcg_replay" if "iso_magcg_replay" in _learners._MODULES else "iso_magcg"
 TINY = dict(actor_hidden=[16], critic_hidden=[16], gain_hidden=8, gain_heads=2, gain_layers=1,
@@ -37,24 +38,6 @@ TINY = dict(actor_hidden=[16], critic_hidden=[16], gain_hidden=8, gain_heads=2, 
 
 def nav(i: int):
     return make_env("navigation", n_agents=3, max_steps=25)
-
-
-class Kill(Exception):
-    pass
-
-
-class KillAt(Callback):
-    """Simulates a kill right after the checkpoint of evaluation `at`."""
-
-    def __init__(self, at: int, action=None):
-        self.at, self.action = at, action
-
-    def on_eval(self, record):
-        if record["eval"] == self.at:
-            if self.action is not None:
-                self.action()
-            else:
-                raise Kill()
 
 
 class Recorder(Callback):
@@ -127,10 +110,6 @@ def test_runner_works_with_a_foreign_parallel_env(learner, tmp_path):
               TINY if learner == ALGO else None, out=tmp_path)
     assert s["env_steps"] == 60 and s["tsr"] is None and s["intent_accuracy"] is None and s["ce"] is None
     assert s["acr"] is not None
-
-
-def curve(path: Path) -> list[dict]:
-    return [json.loads(line) for line in (path / "metrics.jsonl").read_text().splitlines()]
 
 
 def test_resume_after_a_kill_continues_the_same_curve(tmp_path):
