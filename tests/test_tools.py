@@ -34,3 +34,22 @@ def test_per_robot_success_rates_bound_the_team_success(tmp_path):
         per_robot.reach_rates(tmp_path / "col", episodes=1, seed=0, sampled=False)
     with pytest.raises(SystemExit, match="not found"):
         per_robot.reach_rates(tmp_path / "none", episodes=1, seed=0, sampled=False)
+
+
+def test_diag_replay_q_reads_the_replay_ring_of_a_run(tmp_path):
+    diag = tool("diag_replay_q")
+    run = {"steps": 60, "num_envs": 2, "eval_every": 60, "eval_episodes": 1}
+    tiny = {"actor_hidden": [8], "critic_hidden": [8], "gain_hidden": 8, "gain_heads": 1, "gain_layers": 1,
+            "buffer_size": 400, "batch_size": 8, "learning_starts": 16}
+    train(lambda i: make_env("navigation", n_agents=2, max_steps=12), "iso_magcg_replay", run, tiny,
+          out=tmp_path / "replay")
+    res = diag.measure(tmp_path / "replay", episodes=2, seed=5, recent=0.5)
+    assert res["replay"]["rows"] == 60  # 30 steps of 2 worlds, every one held
+    assert res["replay"]["all"]["q1"]["n"] == 60 * 2  # every robot in play on every row
+    assert res["fresh"]["episodes"] == 2
+    # 12-step episodes: "head" rows need 150 steps left, so only terminated ones can count
+    assert res["replay"]["head"]["q1"]["n"] == res["replay"]["exact"]["q1"]["n"]
+    train(lambda i: make_env("navigation", n_agents=2, max_steps=12), "mappo", run,
+          {"actor_hidden": [8], "critic_hidden": [8], "rollout_length": 16}, out=tmp_path / "mappo")
+    with pytest.raises(SystemExit, match="mappo run"):
+        diag.measure(tmp_path / "mappo", episodes=1, seed=0, recent=0.5)

@@ -1,16 +1,15 @@
 """Critic diagnostic for the replay ISO-MAGCG (issue 12): mean Q against Monte-Carlo returns.
 
-    .venv/bin/python tools/diag_replay_q.py runs/replay12/navigation_n4/iso_magcg_replay/seed_0/checkpoint.pt
+    .venv/bin/python tools/diag_replay_q.py runs/replay12/navigation_n4/iso_magcg_replay/seed_0
 
-Two measures, on a run checkpoint (its replay buffer included):
+Two measures, on a run folder's checkpoint (its replay buffer included):
 
-* **replay**: the stored transitions, chained back into episodes (row r + K follows row r
-  when its observations are row r's next observations, K the number of worlds; an
-  episode ends where they are not: a time limit, a reset at an evaluation, or every
-  robot done).  G_t = r_t + gamma (1 - terminated_t) G_{t+1} per robot, 0 past the end.
-  That is the return of the policy that *collected* the row (older policies for old
-  rows), the measure issue 12 reported; the newest ``--recent`` fraction is reported
-  apart, as the closest to the current policy.
+* **replay**: the stored transitions, each world's steps oldest first, cut into episodes
+  where the replay ring's ``first`` flag starts one (a time limit, a reset at an
+  evaluation, or every robot done).  G_t = r_t + gamma (1 - terminated_t) G_{t+1} per
+  robot, 0 past the end.  That is the return of the policy that *collected* the row
+  (older policies for old rows), the measure issue 12 reported; the newest ``--recent``
+  fraction is reported apart, as the closest to the current policy.
 * **fresh**: ``--episodes`` new episodes of the current policy, sampled actions (the
   policy whose value the twin-min target estimates), G_t as above.
 
@@ -81,39 +80,33 @@ def q_values(learner, obs, state, masks, actions, carry, probs=None):
         return q1.numpy(), torch.minimum(q1, q2).numpy()
 
 
-def replay_measure(learner, K: int, gamma: float, recent: float) -> dict:
-    buf = learner.buffer
-    n = buf.size
-    if buf.ptr != n % buf.capacity or n == buf.capacity:
-        raise SystemExit("the buffer has wrapped: chaining rows into episodes needs an unwrapped buffer")
-    d = {k: v[:n] for k, v in buf.data.items()}
-    q1 = np.zeros((n, learner.N), np.float32)
+def replay_measure(learner, gamma: float, recent: float) -> dict:
+    """Q against G over the replay ring: each world's steps, oldest first, cut into episodes
+    where the next step starts one (the buffer's ``first`` flag)."""
+    d = learner.buffer.all()  # (T, B, ...) oldest first
+    T, B, N = d["masks"].shape
+    q1 = np.zeros((T, B, N), np.float32)
     qm = np.zeros_like(q1)
-    for lo in range(0, n, 4096):
-        sl = slice(lo, min(n, lo + 4096))
-        q1[sl], qm[sl] = q_values(learner, d["obs"][sl], d["state"][sl], d["masks"][sl], d["actions"][sl],
-                                  d["carry"][sl].astype(np.float32))
-    G = np.zeros((n, learner.N))
-    exact = np.zeros((n, learner.N), bool)
-    head = np.zeros((n, learner.N), bool)
-    for k in range(K):
-        rows = np.arange(k, n, K)
-        start = 0
-        for i in range(len(rows)):
-            r = rows[i]
-            nxt = rows[i + 1] if i + 1 < len(rows) else None
-            live = d["next_masks"][r]
-            cont = nxt is not None and live.any() and np.allclose(d["obs"][nxt][live], d["next_obs"][r][live])
-            if not cont:
-                ep = rows[start:i + 1]
-                G[ep], exact[ep], head[ep] = returns(d["rewards"][ep], d["terminated"][ep], gamma)
-                start = i + 1
+    for lo in range(0, T, 512):
+        sl = slice(lo, min(T, lo + 512))
+        flat = {k: d[k][sl].reshape(-1, *d[k].shape[2:]) for k in ("obs", "state", "masks", "actions", "carry")}
+        a, b = q_values(learner, flat["obs"], flat["state"], flat["masks"], flat["actions"],
+                        flat["carry"].astype(np.float32))
+        q1[sl], qm[sl] = a.reshape(-1, B, N), b.reshape(-1, B, N)
+    G = np.zeros((T, B, N))
+    exact = np.zeros((T, B, N), bool)
+    head = np.zeros((T, B, N), bool)
+    for k in range(B):
+        starts = np.flatnonzero(d["first"][1:, k]) + 1  # an episode starts there
+        for ep in np.split(np.arange(T), starts):
+            # the oldest segment may begin mid-episode: its G is still exact (it looks forward);
+            # the newest may be cut by the present, like a truncation
+            G[ep, k], exact[ep, k], head[ep, k] = returns(d["rewards"][ep, k], d["terminated"][ep, k], gamma)
     m = d["masks"]
-    cut = int(n * (1 - recent))
-    newest = np.zeros(n, bool)
-    newest[cut:] = True
-    out = {"rows": n, "recent_fraction": recent}
-    for name, sel in (("all", m), ("recent", m & newest[:, None]), ("head", m & head), ("exact", m & exact)):
+    newest = np.zeros((T, 1, 1), bool)
+    newest[int(T * (1 - recent)):] = True
+    out = {"rows": int(T * B), "recent_fraction": recent}
+    for name, sel in (("all", m), ("recent", m & newest), ("head", m & head), ("exact", m & exact)):
         out[name] = {"q1": summarise(q1[sel], G[sel]), "qmin": summarise(qm[sel], G[sel])}
     return out
 
@@ -153,33 +146,13 @@ def main() -> int:
 
     torch.set_num_threads(1)
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("checkpoint")
-    ap.add_argument("--world", default="navigation")
-    ap.add_argument("--n", type=int, default=4)
-    ap.add_argument("--env", action="append", default=["reward_progress=2.0"], help="env key=value (YAML value)")
-    ap.add_argument("--num-envs", type=int, default=8, help="worlds the run trained with (rows per step in the buffer)")
+    ap.add_argument("run", type=Path, help="an iso_magcg_replay run folder (config.json and checkpoint.pt)")
     ap.add_argument("--episodes", type=int, default=16)
     ap.add_argument("--seed", type=int, default=777_000)
     ap.add_argument("--recent", type=float, default=0.25)
     ap.add_argument("--out")
     args = ap.parse_args()
-    import yaml
-
-    from iso_mj.worlds import make_env
-    from iso_mj.experiment.checkpoints import learner_from_checkpoint, load_checkpoint
-
-    env_cfg = {}
-    for kv in args.env:
-        k, _, v = kv.partition("=")
-        env_cfg[k] = yaml.safe_load(v)
-    payload = load_checkpoint(args.checkpoint)
-    learner = learner_from_checkpoint(payload)
-    gamma = float(learner.config.gamma)
-    res = {"checkpoint": str(args.checkpoint), "env_steps": payload["runner"].get("env_steps"),
-           "updates": getattr(learner, "n_updates", None), "gamma": gamma,
-           "replay": replay_measure(learner, args.num_envs, gamma, args.recent),
-           "fresh": fresh_measure(learner, lambda i: make_env(args.world, n_agents=args.n, **env_cfg),
-                                  args.episodes, args.seed, gamma, args.num_envs)}
+    res = measure(args.run, args.episodes, args.seed, args.recent)
     for where in ("replay", "fresh"):
         for sub, v in res[where].items():
             if isinstance(v, dict):
@@ -192,6 +165,28 @@ def main() -> int:
     if args.out:
         Path(args.out).write_text(json.dumps(res, indent=2) + "\n")
     return 0
+
+
+def measure(run: Path, episodes: int, seed: int, recent: float) -> dict:
+    """Both measures on a run folder's checkpoint, with fresh episodes of the world it trained on."""
+    from iso_mj.experiment.checkpoints import CheckpointError, learner_from_checkpoint, load_checkpoint, open_run
+    from iso_mj.worlds import make_env
+
+    try:
+        saved, checkpoint, _ = open_run(run)  # the versioned world id: a moved version is refused
+    except CheckpointError as error:
+        sys.exit(str(error))
+    if saved["learner"] != "iso_magcg_replay":
+        sys.exit(f"{run} is a {saved['learner']} run; this tool reads iso_magcg_replay's replay ring and critics")
+    payload = load_checkpoint(checkpoint)
+    learner = learner_from_checkpoint(payload)
+    gamma = float(learner.config.gamma)
+    env_cfg = {k: v for k, v in saved["env"]["config"].items() if k != "seed"}
+    return {"checkpoint": str(checkpoint), "env_steps": payload["runner"].get("env_steps"),
+            "updates": getattr(learner, "n_updates", None), "gamma": gamma,
+            "replay": replay_measure(learner, gamma, recent),
+            "fresh": fresh_measure(learner, lambda i: make_env(saved["env"]["name"], **env_cfg),
+                                   episodes, seed, gamma, int(saved["run"]["num_envs"]))}
 
 
 if __name__ == "__main__":
