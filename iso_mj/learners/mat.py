@@ -244,12 +244,8 @@ class MATActor(nn.Module):
 
 @register("mat", MATConfig)
 class MAT(MAPPO):
-    """Encoder values, auto-regressive decoder policy, MAPPO's PPO; see the module docstring."""
-
-    discrete_actions = True
-    continuous_actions = True
-    on_policy = True
-    centralised_critic: ClassVar[bool] = True
+    """Encoder values, auto-regressive decoder policy, MAPPO's PPO; see the module docstring.
+    Its capability flags (both action kinds, on-policy, centralised values) are MAPPO's."""
 
     def __init__(self, spec: EnvSpec, config: MATConfig, seed: int = 0):
         super().__init__(spec, config, seed)  # PPO state; its MLPs are replaced below
