@@ -148,6 +148,10 @@ def run_one(args, algo: str, seed: int, folder: Path) -> None:
     class Recorder(Callback):
         def __init__(self):
             self.t0, self.episodes = time.time(), []
+            self.start_steps, self.total_steps = 0, args.steps
+
+        def on_start(self, info: dict) -> None:
+            self.t0, self.start_steps, self.total_steps = time.time(), info["env_steps"], info["total_steps"]
 
         def on_episode(self, r: dict) -> None:
             self.episodes.append([r["env_steps"], r["return"], r["success"]])
@@ -156,9 +160,13 @@ def run_one(args, algo: str, seed: int, folder: Path) -> None:
             save_episodes(self.episodes)  # at every evaluation, so a stopped run keeps its record
             recent = [e[2] for e in self.episodes[-args.window:] if e[2] is not None]
             train_tsr = float(np.mean(recent)) if recent else float("nan")
+            elapsed = time.time() - self.t0
+            done = r["env_steps"] - self.start_steps  # this process's steps (a resumed run starts past 0)
+            left = elapsed / done * (self.total_steps - r["env_steps"]) if done > 0 else float("nan")
             print(f"  [{algo} seed {seed}] step {r['env_steps']:>7} ep {r['episodes']:>5} eval tsr {f2(r['tsr'])} "
-                  f"acr {r['acr']:8.1f} | train tsr {train_tsr:.2f} | ent {r.get('actor/entropy', float('nan')):.3f} "
-                  f"ev {r.get('critic/explained_variance', float('nan')):.2f} ({time.time() - self.t0:5.0f} s)",
+                  f"(sampled {f2(r.get('tsr_sampled'))}) acr {r['acr']:8.1f} | train tsr {train_tsr:.2f} | "
+                  f"ent {r.get('actor/entropy', float('nan')):.3f} ev {r.get('critic/explained_variance', float('nan')):.2f} "
+                  f"({elapsed:5.0f} s, {done / max(elapsed, 1e-9):4.0f} steps/s, ~{left / 60:.0f} min left)",
                   flush=True)
 
     def factory(i: int):
