@@ -53,3 +53,17 @@ def test_diag_replay_q_reads_the_replay_ring_of_a_run(tmp_path):
           {"actor_hidden": [8], "critic_hidden": [8], "rollout_length": 16}, out=tmp_path / "mappo")
     with pytest.raises(SystemExit, match="mappo run"):
         diag.measure(tmp_path / "mappo", episodes=1, seed=0, recent=0.5)
+
+
+def test_plot_variants_averages_the_seeds_that_reached_each_evaluation(tmp_path):
+    plot = tool("plot_variants")
+    for seed, tsrs in ((0, [0.0, 0.5, 1.0]), (1, [0.2, 0.7])):  # seed 1 stopped at 200k
+        run = tmp_path / "world_n2" / "mappo" / f"seed_{seed}"
+        run.mkdir(parents=True)
+        (run / "metrics.jsonl").write_text("".join(
+            f'{{"env_steps": {100_000 * (k + 1)}, "tsr": {t}, "tsr_sampled": null}}\n' for k, t in enumerate(tsrs)))
+    xs, mean, low, high, count = plot.mean_band(plot.curves(tmp_path / "world_n2", "mappo"), "tsr")
+    assert xs == [100_000, 200_000, 300_000] and count == [2, 2, 1]
+    assert mean == pytest.approx([0.1, 0.6, 1.0])
+    assert low[0] < 0.1 < high[0] and low[2] == high[2] == 1.0  # one seed: no interval
+    assert plot.mean_band(plot.curves(tmp_path / "world_n2", "mappo"), "tsr_sampled")[0] == []
