@@ -148,14 +148,17 @@ def env_command(
     threads: int = typer.Option(1, "--threads", min=1, help="Rollout worker processes (1: this process)."),
     world_options: dict[str, Any] | None = None,  # --agents, if given (filled by model_options)
 ) -> None:
-    """Run a policy in a world and print TSR, return, collisions and env steps/s."""
+    """Run a policy in a world and print TSR, return, collisions and env steps/s. A checkpoint
+    plays in the env settings it trained with (team size, reward and observation options);
+    --agents and --set go on top."""
     from iso_mj.config import ConfigError
     from iso_mj.worlds import make_env
     from iso_mj.experiment.evaluation import run_episodes
-    from iso_mj.experiment.policies import resolve_policy
+    from iso_mj.experiment.policies import checkpoint_env_settings, resolve_policy
 
     try:
-        config = {**(world_options or {}), **parse_overrides(overrides)}
+        # a checkpoint plays in the env settings it trained with; --agents and --set go on top
+        config = {**checkpoint_env_settings(policy, world), **(world_options or {}), **parse_overrides(overrides)}
         env = make_env(world, seed=seed, **config)
         act = resolve_policy(policy, env, explore=sampled)
     except (ConfigError, ValueError) as error:
@@ -579,12 +582,12 @@ def record_command(
         os.environ.setdefault("MUJOCO_GL", "egl" if sys.platform.startswith("linux") else "enable")
     from iso_mj.config import ConfigError
     from iso_mj.worlds import make_env
-    from iso_mj.experiment.policies import resolve_policy
+    from iso_mj.experiment.policies import checkpoint_env_settings, resolve_policy
 
     writer = recorder = None
     try:
         env = make_env(scenario, seed=seed, render_mode="rgb_array" if render else None,
-                       **{**(world_options or {}), **parse_overrides(overrides)})
+                       **{**checkpoint_env_settings(policy, scenario), **(world_options or {}), **parse_overrides(overrides)})
         act = resolve_policy(policy, env, explore=sampled)
         if render:
             env.render()  # no OpenGL back end fails here (RenderError), before any file is made

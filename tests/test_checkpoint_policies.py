@@ -46,3 +46,21 @@ def test_env_sampled_plays_a_checkpoint_sampled_reproducibly_and_refuses_a_scrip
     assert _return_column(sampled.output) != _return_column(greedy.output)
     bad = cli.invoke(app, ["env", "navigation", "--agents", "2", "--episodes", "1", "--sampled"])
     assert bad.exit_code == 2 and "checkpoint" in bad.output and "'heuristic'" in bad.output
+
+
+def test_a_checkpoint_plays_in_the_env_settings_it_trained_with(tmp_path):
+    """A run with an observation option (and a team size) the world does not default to plays
+    without repeating them; --set still goes on top, and another world is refused by the fit check."""
+    trained = dict(n_agents=2, max_steps=12, observe_motion=True, reward_approach=0.5)
+    train(lambda i: make_env("collection-easy", **trained), "mappo",
+          {"steps": 16, "seed": 0, "num_envs": 1, "eval_every": 16, "eval_episodes": 1}, {"rollout_length": 8},
+          out=tmp_path)
+    cli, ckpt = CliRunner(), str(tmp_path / "checkpoint.pt")
+    played = cli.invoke(app, ["env", "collection-easy", "--episodes", "1", "--policy", ckpt], env={"COLUMNS": "200"})
+    assert played.exit_code == 0, played.output
+    assert "2 robots" in played.output and "12 │" in played.output  # the trained team size and episode length
+    shorter = cli.invoke(app, ["env", "collection-easy", "--episodes", "1", "--policy", ckpt, "--set", "max_steps=5"],
+                         env={"COLUMNS": "200"})
+    assert shorter.exit_code == 0 and "5 │" in shorter.output
+    other = cli.invoke(app, ["env", "navigation", "--episodes", "1", "--policy", ckpt])
+    assert other.exit_code != 0 and "was trained for" in other.output

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+import re
+
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -109,16 +112,43 @@ def run_episodes(
 PAPER_NOISE_CLAIM = {"sigma": 0.1, "tsr_drop_percent": 3.2}  # the paper: sigma = 0.1 costs 3.2% TSR
 
 
+def _world_family(name: str) -> str:
+    """collection for collection, collection_v1 and collection-easy."""
+    return re.sub(r"_v\d+$", "", name.partition("-")[0])
+
+
+def trained_env_config(payload: dict, world: str | None = None) -> dict:
+    """The env settings a checkpoint was trained with that differ from `world`'s own (default:
+    the world it trained on), for playing it there as it trained: its run's resolved world
+    config, the seed left out; {} when `world` is another world, or for a checkpoint that
+    predates the record."""
+    from iso_mj.worlds.registry import world_config
+
+    resolved = payload.get("resolved_config") or {}
+    trained = resolved.get("env") or {}
+    meta = resolved.get("meta") or {}
+    name = meta.get("world") or trained.get("name")
+    if not name or (world is not None and _world_family(world) != _world_family(name)):
+        return {}
+    settings = {**(trained.get("config") or {}), **(meta.get("env") or {})}
+    settings.pop("seed", None)
+    own = world_config(world or name)[1].model_dump(mode="json")
+    as_json = json.loads(json.dumps(settings))  # tuples and lists compare alike
+    return {k: v for k, v in settings.items() if own.get(k, object()) != as_json[k]}
+
+
 def checkpoint_world(payload: dict, world: str | None = None, n_agents: int | None = None,
                      overrides: dict | None = None) -> tuple[str, int, dict, dict]:
     """(world, n, env config, action adapter record) a checkpoint was trained on (its run's
-    meta), with what the caller overrides on top."""
+    resolved world config and meta), with what the caller overrides on top."""
     meta = (payload.get("resolved_config") or {}).get("meta") or {}
     world = world or meta.get("world")
     if not world:
         raise ValueError("the checkpoint does not name its world (an older run?): pass --scenario")
-    n = n_agents or meta.get("n_agents") or payload["spec"]["n_agents"]
-    return world, int(n), {**(meta.get("env") or {}), **(overrides or {})}, meta.get("action_adapter") or {}
+    config = trained_env_config(payload, world)
+    n = n_agents or config.pop("n_agents", None) or meta.get("n_agents") or payload["spec"]["n_agents"]
+    config.pop("n_agents", None)
+    return world, int(n), {**config, **(overrides or {})}, meta.get("action_adapter") or {}
 
 
 def noise_sweep(

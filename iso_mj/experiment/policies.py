@@ -8,6 +8,7 @@ either (iso_mj.rollout.run_episodes)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from iso_mj.envs.base import MujocoParallelEnv
 from iso_mj.worlds.scripted import Policy, heuristic_for, random_policy
@@ -55,6 +56,19 @@ def mix_policy(env: MujocoParallelEnv, checkpoint: str | None = None) -> Policy 
 
         inner = load_policy(checkpoint, env)
     return spec.mix(env, inner)
+
+
+def checkpoint_env_settings(spec: str, world: str) -> dict[str, Any]:
+    """The env settings that the checkpoint policy `spec` was trained with, to play it in
+    `world` as it trained (its reward options, observation blocks, team size); {} for a
+    scripted policy, for another world or for a checkpoint that predates the record. The
+    caller's own settings go on top."""
+    if not Path(spec).is_file():
+        return {}
+    from iso_mj.experiment.checkpoints import load_checkpoint
+    from iso_mj.experiment.evaluation import trained_env_config
+
+    return trained_env_config(load_checkpoint(spec), world)
 
 
 def resolve_policy(spec: str, env: MujocoParallelEnv, explore: bool = False) -> Policy | BatchPolicy:

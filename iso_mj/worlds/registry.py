@@ -82,6 +82,23 @@ def _config(world: str, config_cls: type[WorldConfig], overrides: dict[str, Any]
     return load_world_config(world, config_cls, overrides)
 
 
+def world_config(name: str, **overrides: Any) -> tuple[WorldSpec, WorldConfig]:
+    """The spec and validated config of world `name` (a plain name, a versioned id or a preset
+    `<world>-<name>`) with `overrides` on top: what `make_env` builds, without building it."""
+    world, _, preset = name.partition("-")
+    if preset and world in WORLDS:
+        if name not in presets(world):
+            known = ", ".join(presets(world)) or "none"
+            raise ConfigError(f"unknown preset {name!r}; presets of {world}: {known}")
+        s = WORLDS[world]
+        return s, _config(world, s.config_class, {**_preset_values(name), **overrides})
+    s = spec(name)
+    version = name.rpartition("_v")[2] if re.fullmatch(r".+_v\d+", name) else ""
+    if version and int(version) != s.version:
+        raise ConfigError(f"{name!r}: this release has {s.id} (results depend on the version)")
+    return s, _config(s.name, s.config_class, overrides)
+
+
 def make_env(name: str, *, render_mode: str | None = None, **overrides: Any) -> MujocoParallelEnv:
     """The ParallelEnv of world `name` (unwrapped), its YAML defaults overridden by keywords.
 
@@ -91,18 +108,8 @@ def make_env(name: str, *, render_mode: str | None = None, **overrides: Any) -> 
     layered on the world's defaults, with the keywords on top. `render_mode` ("rgb_array"
     or None) is the env's, as PettingZoo's, not part of the world's config.
     """
-    world, _, preset = name.partition("-")
-    if preset and world in WORLDS:
-        if name not in presets(world):
-            known = ", ".join(presets(world)) or "none"
-            raise ConfigError(f"unknown preset {name!r}; presets of {world}: {known}")
-        s = WORLDS[world]
-        return s.env_class(_config(world, s.config_class, {**_preset_values(name), **overrides}), render_mode=render_mode)
-    s = spec(name)
-    version = name.rpartition("_v")[2] if re.fullmatch(r".+_v\d+", name) else ""
-    if version and int(version) != s.version:
-        raise ConfigError(f"{name!r}: this release has {s.id} (results depend on the version)")
-    return s.env_class(_config(s.name, s.config_class, overrides), render_mode=render_mode)
+    s, config = world_config(name, **overrides)
+    return s.env_class(config, render_mode=render_mode)
 
 
 def label_quality(ds: LabelledDataset, *, max_windows: int = 1500, seed: int = 0) -> dict[str, Any]:
