@@ -154,13 +154,14 @@ def env_command(
     from iso_mj.config import ConfigError
     from iso_mj.worlds import make_env
     from iso_mj.experiment.evaluation import run_episodes
-    from iso_mj.experiment.policies import checkpoint_env_settings, resolve_policy
+    from iso_mj.experiment.policies import checkpoint_env_settings, checkpoint_payload, resolve_policy
 
     try:
-        # a checkpoint plays in the env settings it trained with; --agents and --set go on top
-        config = {**checkpoint_env_settings(policy, world), **(world_options or {}), **parse_overrides(overrides)}
+        # a checkpoint (loaded once) plays in the env settings it trained with; --agents and --set go on top
+        checkpoint = checkpoint_payload(policy)
+        config = {**checkpoint_env_settings(checkpoint, world), **(world_options or {}), **parse_overrides(overrides)}
         env = make_env(world, seed=seed, **config)
-        act = resolve_policy(policy, env, explore=sampled)
+        act = resolve_policy(policy, env, explore=sampled, payload=checkpoint)
     except (ConfigError, ValueError) as error:
         _fail(error)
 
@@ -582,13 +583,14 @@ def record_command(
         os.environ.setdefault("MUJOCO_GL", "egl" if sys.platform.startswith("linux") else "enable")
     from iso_mj.config import ConfigError
     from iso_mj.worlds import make_env
-    from iso_mj.experiment.policies import checkpoint_env_settings, resolve_policy
+    from iso_mj.experiment.policies import checkpoint_env_settings, checkpoint_payload, resolve_policy
 
     writer = recorder = None
     try:
+        checkpoint = checkpoint_payload(policy)  # loaded once: its env settings, then its policy
         env = make_env(scenario, seed=seed, render_mode="rgb_array" if render else None,
-                       **{**checkpoint_env_settings(policy, scenario), **(world_options or {}), **parse_overrides(overrides)})
-        act = resolve_policy(policy, env, explore=sampled)
+                       **{**checkpoint_env_settings(checkpoint, scenario), **(world_options or {}), **parse_overrides(overrides)})
+        act = resolve_policy(policy, env, explore=sampled, payload=checkpoint)
         if render:
             env.render()  # no OpenGL back end fails here (RenderError), before any file is made
             from iso_mj.viz.video import VideoFrames, VideoWriter, record_video

@@ -173,10 +173,12 @@ def policy_from_payload(payload: dict[str, Any], explore: bool = False) -> Check
     return CheckpointPolicy(learner, EnvSpec.from_dict(payload["spec"]), explore=explore)
 
 
-def load_policy(path: str | os.PathLike, env=None, explore: bool = False) -> CheckpointPolicy:
+def load_policy(path: str | os.PathLike, env=None, explore: bool = False,
+                payload: dict[str, Any] | None = None) -> CheckpointPolicy:
     """The greedy (or, with `explore`, sampled) policy of a run checkpoint; with `env`, check
-    that it fits that env."""
-    payload = load_checkpoint(path)
+    that it fits that env. `payload` is the checkpoint already loaded from `path`, if it is."""
+    if payload is None:
+        payload = load_checkpoint(path)
     if env is not None:
         check_fits(EnvSpec.from_dict(payload["spec"]), env, path)
     return policy_from_payload(payload, explore)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import re
-
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -146,8 +145,8 @@ def checkpoint_world(payload: dict, world: str | None = None, n_agents: int | No
     if not world:
         raise ValueError("the checkpoint does not name its world (an older run?): pass --scenario")
     config = trained_env_config(payload, world)
-    n = n_agents or config.pop("n_agents", None) or meta.get("n_agents") or payload["spec"]["n_agents"]
-    config.pop("n_agents", None)
+    trained_n = config.pop("n_agents", None)
+    n = n_agents or trained_n or meta.get("n_agents") or payload["spec"]["n_agents"]
     return world, int(n), {**config, **(overrides or {})}, meta.get("action_adapter") or {}
 
 

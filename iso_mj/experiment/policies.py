@@ -58,22 +58,33 @@ def mix_policy(env: MujocoParallelEnv, checkpoint: str | None = None) -> Policy 
     return spec.mix(env, inner)
 
 
-def checkpoint_env_settings(spec: str, world: str) -> dict[str, Any]:
-    """The env settings that the checkpoint policy `spec` was trained with, to play it in
-    `world` as it trained (its reward options, observation blocks, team size); {} for a
-    scripted policy, for another world or for a checkpoint that predates the record. The
-    caller's own settings go on top."""
+def checkpoint_payload(spec: str) -> dict[str, Any] | None:
+    """The loaded checkpoint that the policy `spec` names (a file), or None for a scripted
+    policy: load it once, read its env settings, then pass it to `resolve_policy`."""
     if not Path(spec).is_file():
-        return {}
+        return None
     from iso_mj.experiment.checkpoints import load_checkpoint
+
+    return load_checkpoint(spec)
+
+
+def checkpoint_env_settings(payload: dict[str, Any] | None, world: str) -> dict[str, Any]:
+    """The env settings that a checkpoint (`checkpoint_payload`) was trained with, to play it
+    in `world` as it trained (its reward options, observation blocks, team size); {} for a
+    scripted policy (None), for another world or for a checkpoint that predates the record.
+    The caller's own settings go on top."""
+    if payload is None:
+        return {}
     from iso_mj.experiment.evaluation import trained_env_config
 
-    return trained_env_config(load_checkpoint(spec), world)
+    return trained_env_config(payload, world)
 
 
-def resolve_policy(spec: str, env: MujocoParallelEnv, explore: bool = False) -> Policy | BatchPolicy:
+def resolve_policy(spec: str, env: MujocoParallelEnv, explore: bool = False,
+                   payload: dict[str, Any] | None = None) -> Policy | BatchPolicy:
     """The policy called `spec` for `env`; a path loads a trained learner's checkpoint (greedy,
-    or sampled with `explore`: a ValueError for any other policy, which has no greedy form)."""
+    or sampled with `explore`: a ValueError for any other policy, which has no greedy form),
+    unless the caller has loaded it already (`payload`, from `checkpoint_payload`)."""
     if explore and not Path(spec).is_file():
         raise ValueError(f"sampled actions need a checkpoint policy (a run's checkpoint.pt); {spec!r} is not a "
                          f"file. The scripted policies ({POLICY_HELP.split(' | mix')[0]}) always act as they are")
@@ -94,5 +105,5 @@ def resolve_policy(spec: str, env: MujocoParallelEnv, explore: bool = False) -> 
     if path.exists():
         from iso_mj.experiment.checkpoints import load_policy
 
-        return load_policy(path, env, explore=explore)
+        return load_policy(path, env, explore=explore, payload=payload)
     raise ValueError(f"unknown policy {spec!r}: expected {POLICY_HELP} (no file at {path})")
