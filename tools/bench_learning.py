@@ -248,11 +248,13 @@ def cost(args) -> dict:
         if algo in ("mappo", "ippo") and "obs" in probe:
             with torch.no_grad():
                 x = learner._actor_in(torch.as_tensor(probe["obs"]))
+                h = torch.as_tensor(learner.initial_carry(len(x))) if learner.config.recurrent else None
+                forward = (lambda: learner.actor.step(x, h)) if h is not None else (lambda: learner.actor(x))
                 for _ in range(100):
-                    learner.actor(x)
+                    forward()
                 t = time.perf_counter()
                 for _ in range(2000):
-                    learner.actor(x)
+                    forward()
                 row["actor_forward_us"] = 1e6 * (time.perf_counter() - t) / 2000
         out[algo] = row
         print(f"{algo}: " + ", ".join(f"{k} {v:,.1f}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))

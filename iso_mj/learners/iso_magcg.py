@@ -73,7 +73,7 @@ from typing import ClassVar, Literal
 import numpy as np
 import torch
 import torch.nn.functional as F
-from pydantic import Field
+from pydantic import Field, model_validator
 from torch import Tensor
 
 from iso_mj.learners.agea import PolicyEstimate, agea_weights, coalition_values, contributions
@@ -104,6 +104,13 @@ class ISOMAGCGConfig(MAPPOConfig, ISOSettings):
         "pi_hat lags the whole run and the proximal term holds the policy back (entropy 1.30 and greedy TSR "
         "0.30 at 200k steps); at 0.2 it learns as with mu = 0 (entropy 0.58, sampled TSR 0.90 at 160k)."))
     agea_mask_prob: float = Field(0.25, ge=0, lt=1, description="Chance that each other robot is masked out of a value input in training.")
+
+    @model_validator(mode="after")
+    def _feed_forward(self) -> "ISOMAGCGConfig":
+        if self.recurrent:
+            raise ValueError("recurrent: ISO-MAGCG's actor is an MLP on [o_i, GAIN's intention] (Eq. 7); "
+                             "the recurrent actor is MAPPO's and IPPO's")
+        return self
 
 
 @register("iso_magcg", ISOMAGCGConfig)

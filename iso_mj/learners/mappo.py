@@ -48,7 +48,7 @@ from typing import ClassVar
 import numpy as np
 import torch
 import torch.nn.functional as F
-from pydantic import Field
+from pydantic import Field, model_validator
 from torch import Tensor, nn
 
 from iso_mj.learners.base import (
@@ -60,7 +60,7 @@ from iso_mj.learners.base import (
     Transition,
     register,
 )
-from iso_mj.models.nets import Activation, ValueNorm, forward_fast, ortho_mlp
+from iso_mj.models.nets import Activation, GRUPolicy, ValueNorm, forward_fast, ortho_mlp
 
 __all__ = ["MAPPO", "MAPPOConfig", "RolloutBuffer", "gae", "same_world"]
 
@@ -96,6 +96,22 @@ class MAPPOConfig(LearnerConfig):
     critic_obs: bool = Field(True, description="Agent-specific global state (Yu et al. 2022, Sec. 5.2): the value "
                              "reads [s, o_i, id_i]; False: [s, id_i].")
     log_std_init: float = Field(0.0, description="Initial log-std of the Box Gaussian (normalised units).")
+    recurrent: bool = Field(False, description=(
+        "rMAPPO (the MAPPO code's use_recurrent_policy): the actor reads [o_i, id_i] through its MLP, a GRU of "
+        "rnn_hidden units and the head, so a robot can act on what it saw before; trained on chunks of "
+        "chunk_length steps that start from the GRU state stored when acting. The value stays an MLP on its "
+        "global input."))
+    rnn_hidden: int = Field(64, ge=1, description="GRU units of the recurrent actor (MAPPO code: hidden_size 64).")
+    chunk_length: int = Field(16, ge=1, description=(
+        "Steps per training chunk of the recurrent actor (MAPPO code: data_chunk_length 10); must divide "
+        "rollout_length."))
+
+    @model_validator(mode="after")
+    def _chunks_divide(self) -> "MAPPOConfig":
+        if self.recurrent and self.rollout_length % self.chunk_length:
+            raise ValueError(f"chunk_length ({self.chunk_length}) must divide rollout_length "
+                             f"({self.rollout_length}) when recurrent is on")
+        return self
 
 
 # ---------------------------------------------------------------------------
@@ -218,7 +234,10 @@ class MAPPO(Learner):
         self._eye = torch.eye(N) if cfg.agent_id else torch.zeros(N, 0)
         with torch.random.fork_rng(devices=[]):  # initialisation from the seed, global RNG untouched
             torch.manual_seed(seed)
-            self.actor = ortho_mlp(self._actor_dim(), cfg.actor_hidden, A, cfg.activation, out_gain=0.01)
+            if cfg.recurrent:
+                self.actor = GRUPolicy(self._actor_dim(), cfg.actor_hidden, cfg.rnn_hidden, A, cfg.activation)
+            else:
+                self.actor = ortho_mlp(self._actor_dim(), cfg.actor_hidden, A, cfg.activation, out_gain=0.01)
             self.critic = ortho_mlp(self._critic_dim(), cfg.critic_hidden, 1, cfg.activation, out_gain=1.0)
         self.log_std = nn.Parameter(torch.full((A,), float(cfg.log_std_init))) if not spec.discrete else None
         actor_params = list(self.actor.parameters()) + ([self.log_std] if self.log_std is not None else [])
@@ -226,7 +245,9 @@ class MAPPO(Learner):
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic, eps=cfg.adam_eps)
         self.value_norm = ValueNorm()
         self.gen = torch.Generator().manual_seed(seed)  # sampling and minibatch order: own stream
-        self.buffer = RolloutBuffer(cfg.rollout_length, spec)
+        # the recurrent actor's rollout also keeps the GRU state that went into each act
+        extra = {"carry": ((N, cfg.rnn_hidden), np.float32)} if cfg.recurrent else None
+        self.buffer = RolloutBuffer(cfg.rollout_length, spec, extra)
         self.n_updates = 0
         self._last: tuple[np.ndarray, np.ndarray] | None = None  # (env actions, unclipped normalised) of the last explore act
         if not spec.discrete:
@@ -288,10 +309,18 @@ class MAPPO(Learner):
             return torch.distributions.Categorical(logits=out)
         return torch.distributions.Normal(out, self.log_std.exp().expand_as(out))
 
+    def initial_carry(self, batch: int) -> np.ndarray | None:
+        """The recurrent actor's GRU state (batch, N, H), zeros; None for the MLP actor."""
+        return np.zeros((batch, self.N, self.config.rnn_hidden), np.float32) if self.config.recurrent else None
+
     @torch.inference_mode()  # act outputs leave as numpy: no autograd bookkeeping at all
     def act(self, obs: np.ndarray, masks: np.ndarray, explore: bool, carry: np.ndarray | None = None) -> ActOutput:
-        out = forward_fast(self.actor, self._actor_in(torch.as_tensor(obs, dtype=torch.float32)))
-        return self._sample(out, explore, carry)
+        x = self._actor_in(torch.as_tensor(obs, dtype=torch.float32))
+        if self.config.recurrent:
+            h = torch.zeros(*x.shape[:2], self.config.rnn_hidden) if carry is None else torch.as_tensor(carry)
+            out, h = self.actor.step(x, h)
+            return self._sample(out, explore, h.numpy())
+        return self._sample(forward_fast(self.actor, x), explore, carry)
 
     def _sample(self, out: Tensor, explore: bool, carry: np.ndarray | None,
                 intent_probs: np.ndarray | None = None) -> ActOutput:
@@ -327,8 +356,15 @@ class MAPPO(Learner):
         self.buffer.add({
             "obs": batch.obs, "state": batch.state, "masks": batch.masks, "actions": actions,
             "rewards": batch.rewards, "next_obs": batch.next_obs, "next_state": batch.next_state,
-            "next_masks": batch.next_masks, "truncated": batch.truncated, **self._observe_extra(batch),
+            "next_masks": batch.next_masks, "truncated": batch.truncated, **self._carry_row(batch),
+            **self._observe_extra(batch),
         })
+
+    def _carry_row(self, batch: Transition) -> dict[str, np.ndarray]:
+        """The recurrent actor's GRU state that went into act; nothing for the MLP actor."""
+        if not self.config.recurrent:
+            return {}
+        return {"carry": batch.carry if batch.carry is not None else self.initial_carry(len(batch.obs))}
 
     def _observe_extra(self, batch: Transition) -> dict[str, np.ndarray]:
         """A subclass's own per-step fields for the rollout (declared as the buffer's ``extra``)."""
@@ -415,8 +451,14 @@ class MAPPO(Learner):
         adv_t = torch.as_tensor(adv).reshape(-1)[sel]
         ret_t = torch.as_tensor(ret).reshape(-1)[sel]
         _check("returns", ret_t.sum())  # before any optimiser step: the learner stays unchanged
+        chunks = self._chunks(t, x_actor, sel, data) if cfg.recurrent else None
         with torch.no_grad():
-            logp_old = self._logp(self._dist(xa), acts)
+            if chunks is None:
+                logp_old = self._logp(self._dist(xa), acts)
+            else:  # every chunk unrolled once; its agent-steps put back in the flat order
+                dist, rows = self._chunk_policy(chunks)
+                logp_old = torch.empty(len(rows))
+                logp_old[rows] = self._logp(dist, acts[rows])
         self._before_epochs(xa)
         if cfg.advantage_norm and len(adv_t) > 1:
             adv_t = (adv_t - adv_t.mean()) / (adv_t.std() + 1e-8)
@@ -432,13 +474,18 @@ class MAPPO(Learner):
 
         # ---- epochs of minibatches
         M = len(adv_t)
-        n_mb = max(1, min(cfg.minibatches, M))
+        n_mb = max(1, min(cfg.minibatches, M if chunks is None else chunks["h0"].shape[0]))
         acc = {"losses/actor": 0.0, "losses/critic": 0.0, "actor/entropy": 0.0, "actor/approx_kl": 0.0,
                "actor/clip_fraction": 0.0, "grad_norm/actor": 0.0, "grad_norm/critic": 0.0}
         steps = 0
         for _ in range(cfg.epochs):
-            for mb in self._minibatches(sel, n_mb):
-                dist, v = self._policy_and_value(xa[mb], xc[mb])
+            for mb in (self._minibatches(sel, n_mb) if chunks is None
+                       else torch.randperm(chunks["h0"].shape[0], generator=self.gen).tensor_split(n_mb)):
+                if chunks is None:
+                    dist, v = self._policy_and_value(xa[mb], xc[mb])
+                else:  # mb: chunk ids -> the policy on their agent-steps, and those steps' flat rows
+                    dist, mb = self._chunk_policy(chunks, mb)
+                    v = self._critic_forward(xc[mb])
                 v = v.squeeze(-1)
                 logp = self._logp(dist, acts[mb])
                 entropy = dist.entropy()
@@ -486,6 +533,37 @@ class MAPPO(Learner):
                 out["actor/std"] = float(self.log_std.exp().mean())
         self._after_ppo(t, torch.as_tensor(ret), out)
         return out
+
+    def _chunks(self, t: dict[str, Tensor], x_actor: Tensor, sel: Tensor, data: dict[str, np.ndarray]) -> dict[str, Tensor]:
+        """The rollout cut into chunks of L = ``chunk_length`` steps of one world, as the
+        recurrent actor trains on them: inputs (L, K, N, F) with K = T / L x B chunks, the GRU
+        state stored at each chunk's first step (K, N, H), the episode starts (L, K), and each
+        agent-step's row among the flattened agent-steps in play (L, K, N; -1 out of play).
+        A step starts an episode where the step before it does not continue in the same world
+        (``same_world``, as for GAE): there the runner reset the carry before acting."""
+        T, B, N = t["masks"].shape
+        first = np.ones((T, B), bool)
+        first[1:] = ~same_world(data["state"], data["next_state"], data["truncated"])[:-1]
+        L = self.config.chunk_length
+        K = T // L * B
+
+        def chunked(x: Tensor) -> Tensor:  # (T, B, ...) -> (L, K, ...), chunk k = (T // L) index * B + world
+            return x.reshape(T // L, L, B, *x.shape[2:]).transpose(0, 1).reshape(L, K, *x.shape[2:])
+
+        rows = torch.full((T * B * N,), -1, dtype=torch.long)
+        rows[sel] = torch.arange(int(sel.sum()))
+        return {"x": chunked(x_actor), "h0": chunked(t["carry"])[0], "first": chunked(torch.as_tensor(first)),
+                "rows": chunked(rows.reshape(T, B, N))}
+
+    def _chunk_policy(self, chunks: dict[str, Tensor], ids: Tensor | None = None):
+        """(the policy on the agent-steps in play of chunks `ids` (all: None), their flat rows)."""
+        x, h0, first, rows = chunks["x"], chunks["h0"], chunks["first"], chunks["rows"]
+        if ids is not None:
+            x, h0, first, rows = x[:, ids], h0[ids], first[:, ids], rows[:, ids]
+        out = self.actor.unroll(x, h0, first).reshape(-1, self.A)
+        rows = rows.reshape(-1)
+        live = rows >= 0
+        return self._policy_of(out[live]), rows[live]
 
     def _logp(self, dist, actions: Tensor) -> Tensor:
         if self.spec.discrete:

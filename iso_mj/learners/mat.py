@@ -63,12 +63,13 @@ class _PPOSettings(LearnerConfig):
     critic_hidden: ClassVar[tuple[int, ...]] = ()
     activation: ClassVar[str] = "tanh"
     agent_id: ClassVar[bool] = False
+    recurrent: ClassVar[bool] = False  # MAT's decoder reads the team's actions, not a history
 
 
 # MAPPO's PPO settings (descriptions and bounds as there), without its network fields
 _PPO = create_model("_PPO", __base__=_PPOSettings, **{
     k: (f.annotation, f) for k, f in MAPPOConfig.model_fields.items()
-    if k not in ("actor_hidden", "critic_hidden", "activation", "agent_id")})
+    if k not in ("actor_hidden", "critic_hidden", "activation", "agent_id", "recurrent", "rnn_hidden", "chunk_length")})
 
 
 class MATConfig(_PPO):

@@ -35,6 +35,7 @@ from pydantic import Field
 from torch import Tensor, nn
 
 from iso_mj.learners.base import ActOutput, EnvSpec, Learner, LearnerConfig, NonFiniteLossError, Transition
+from iso_mj.models.nets import gru_unroll
 
 __all__ = [
     "AgentRNN",
@@ -346,17 +347,7 @@ class AgentRNN(nn.Module):
         return self.head(h, x), h
 
     def unroll(self, x: Tensor, h0: Tensor, first: Tensor) -> tuple[Tensor, Tensor]:
-        L, M, N = x.shape[:3]
-        e = torch.relu(self.fc1(x)).reshape(L, M * N, self.hidden)
-        keep = (~first).to(x.dtype).repeat_interleave(N, dim=1)[..., None]  # (L, M * N, 1)
-        hs = []
-        h = h0.reshape(M * N, self.hidden)
-        for t in range(L):
-            if t > 0:
-                h = h * keep[t]
-            h = self.rnn(e[t], h)
-            hs.append(h)
-        hs = torch.stack(hs).reshape(L, M, N, self.hidden)
+        hs = gru_unroll(self.rnn, torch.relu(self.fc1(x)), h0, first)
         return self.head(hs, x), hs
 
     def head_next(self, x_next: Tensor, hs: Tensor) -> tuple[Tensor, Tensor]:

@@ -5,6 +5,11 @@ detail of Engstrom et al. 2020 and of the MAPPO code): hidden layers with gain
 ``sqrt(2)`` (ReLU) or ``5/3`` (Tanh), the output layer with its own gain (0.01 for a
 policy head, so the first policy is near uniform; 1 for a value head).
 
+``GRUPolicy``: the recurrent actor of rMAPPO (the MAPPO code's ``use_recurrent_policy``):
+``ortho_mlp``'s hidden layers, a GRU cell, a linear head; ``gru_unroll`` runs a GRU cell over a
+window from a stored start state, zeroing it before steps that start an episode (the
+off-policy learners' ``AgentRNN`` uses it too).
+
 ``ValueNorm``: running mean and variance of the value targets with bias correction
 (an exponential average debiased as Adam debiases its moments), the "ValueNorm" of the
 MAPPO paper (Yu et al. 2022, section 4.1).  The value net learns normalised targets;
@@ -20,13 +25,13 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-__all__ = ["ValueNorm", "forward_fast", "ortho_mlp"]
+__all__ = ["GRUPolicy", "ValueNorm", "forward_fast", "gru_unroll", "ortho_mlp"]
 
 Activation = Literal["tanh", "relu"]
 
 
-def ortho_mlp(inp: int, hidden: tuple[int, ...], out: int, activation: Activation = "tanh",
-              out_gain: float = 1.0) -> nn.Sequential:
+def ortho_layers(inp: int, hidden: tuple[int, ...], activation: Activation = "tanh") -> list[nn.Module]:
+    """The hidden layers of ``ortho_mlp`` (Linear, activation, ...): gain sqrt(2) (ReLU) or 5/3 (Tanh)."""
     act = {"tanh": nn.Tanh, "relu": nn.ReLU}[activation]
     gain = 5.0 / 3.0 if activation == "tanh" else math.sqrt(2.0)
     layers: list[nn.Module] = []
@@ -36,7 +41,13 @@ def ortho_mlp(inp: int, hidden: tuple[int, ...], out: int, activation: Activatio
         nn.init.zeros_(lin.bias)
         layers += [lin, act()]
         inp = h
-    head = nn.Linear(inp, out)
+    return layers
+
+
+def ortho_mlp(inp: int, hidden: tuple[int, ...], out: int, activation: Activation = "tanh",
+              out_gain: float = 1.0) -> nn.Sequential:
+    layers = ortho_layers(inp, hidden, activation)
+    head = nn.Linear(hidden[-1] if hidden else inp, out)
     nn.init.orthogonal_(head.weight, out_gain)
     nn.init.zeros_(head.bias)
     layers.append(head)
@@ -52,6 +63,58 @@ def forward_fast(net: nn.Sequential, x: Tensor) -> Tensor:
     for layer in net:
         x = F.linear(x, layer.weight, layer.bias) if isinstance(layer, nn.Linear) else _FUNCTIONAL[type(layer)](x)
     return x
+
+
+def gru_unroll(cell: nn.GRUCell, e: Tensor, h0: Tensor, first: Tensor) -> Tensor:
+    """The GRU states (L, M, N, H) after each step of a window: inputs e (L, M, N, in), start
+    states h0 (M, N, H), first (L, M) bool: the state is zeroed before a step flagged first,
+    except step 0, which starts from h0 as stored (the carry that went into act then)."""
+    L, M, N = e.shape[:3]
+    H = h0.shape[-1]
+    keep = (~first).to(e.dtype).repeat_interleave(N, dim=1)[..., None]  # (L, M * N, 1)
+    e = e.reshape(L, M * N, e.shape[-1])
+    h = h0.reshape(M * N, H)
+    hs = []
+    for t in range(L):
+        if t > 0:
+            h = h * keep[t]
+        h = cell(e[t], h)
+        hs.append(h)
+    return torch.stack(hs).reshape(L, M, N, H)
+
+
+class GRUPolicy(nn.Module):
+    """rMAPPO's actor: x -> ``ortho_layers`` trunk -> GRUCell(H) -> Linear(out),
+    orthogonal weights and zero biases throughout (the head's gain 0.01: a near-uniform first
+    policy), as the MAPPO code's R_Actor (its LayerNorms left out, as in our MLP actor).
+    ``step`` acts: x (..., in), h (..., H) -> (outputs, new h).  ``unroll`` trains on windows:
+    the trunk and the head run once on the whole window, only the GRU steps in sequence."""
+
+    def __init__(self, inp: int, hidden: tuple[int, ...], rnn_hidden: int, out: int,
+                 activation: Activation = "tanh", out_gain: float = 0.01):
+        super().__init__()
+        self.hidden = rnn_hidden
+        self.trunk = nn.Sequential(*ortho_layers(inp, hidden, activation))
+        width = hidden[-1] if hidden else inp
+        self.rnn = nn.GRUCell(width, rnn_hidden)
+        for name, w in self.rnn.named_parameters():
+            if name.startswith("weight"):
+                nn.init.orthogonal_(w)
+            else:
+                nn.init.zeros_(w)
+        self.head = nn.Linear(rnn_hidden, out)
+        nn.init.orthogonal_(self.head.weight, out_gain)
+        nn.init.zeros_(self.head.bias)
+
+    def step(self, x: Tensor, h: Tensor) -> tuple[Tensor, Tensor]:
+        shape = x.shape[:-1]
+        e = self.trunk(x.reshape(-1, x.shape[-1]))
+        h = self.rnn(e, h.reshape(-1, self.hidden)).reshape(*shape, self.hidden)
+        return self.head(h), h
+
+    def unroll(self, x: Tensor, h0: Tensor, first: Tensor) -> Tensor:
+        """Outputs (L, M, N, out) of a window x (L, M, N, in) from h0 (M, N, H); see ``gru_unroll``."""
+        return self.head(gru_unroll(self.rnn, self.trunk(x), h0, first))
 
 
 class ValueNorm(nn.Module):
