@@ -9,6 +9,15 @@ Gaussian over the action in normalised units [-1, 1] with a state-independent lo
 log-probability is that of the unclipped sample (the clipped action is only what the
 env sees).  Greedy (explore=False): argmax / the mean.
 
+Recurrent actor (``recurrent``, rMAPPO: the MAPPO code's ``use_recurrent_policy``).  The
+actor is ``GRUPolicy``: its MLP, a GRU of ``rnn_hidden`` units, the head; its state is the
+learner's carry (zeroed by the runner where a world restarts) and the rollout stores the
+state that went into each act.  PPO then trains on chunks of ``chunk_length`` steps of one
+world: each chunk starts from its stored state and zeroes it where an episode starts inside
+(where ``same_world`` says step t does not continue step t - 1, as for GAE), so the chunks
+reproduce the acting policy exactly, and a minibatch is a random set of chunks.  The value
+stays an MLP on its global input.
+
 Rollout.  ``observe`` fills a buffer of T = ``rollout_length`` steps x B worlds x N
 slots; ``update`` does nothing ({}) until it is full, then runs PPO on it and empties it.
 The behaviour log-probabilities and values are recomputed at the start of ``update``
