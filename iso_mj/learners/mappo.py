@@ -494,6 +494,8 @@ class MAPPO(Learner):
                     dist, v = self._policy_and_value(xa[mb], xc[mb])
                 else:  # mb: chunk ids -> the policy on their agent-steps, and those steps' flat rows
                     dist, mb = self._chunk_policy(chunks, mb)
+                    if not len(mb):  # every robot of these chunks out of play: nothing to learn from
+                        continue
                     v = self._critic_forward(xc[mb])
                 v = v.squeeze(-1)
                 logp = self._logp(dist, acts[mb])
