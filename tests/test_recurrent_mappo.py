@@ -112,6 +112,20 @@ def test_training_chunks_reproduce_the_policy_that_acted():
     assert m["actor/approx_kl"] < 1e-3 and np.isfinite(m["losses/actor"])
 
 
+def test_chunks_with_every_robot_out_of_play_are_skipped():
+    spec = env_spec(make_env("navigation", n_agents=2, max_steps=10))
+    learner = make_learner("mappo", spec, {**RNN, "minibatches": 4}, seed=0)  # 2 worlds x 2 chunks: one chunk each
+    rng = np.random.default_rng(0)
+    _rollout(learner, spec, rng, steps=16, B=2)
+    learner.buffer.data["masks"][:8, 0] = False  # world 0's first chunk: nobody in play
+    t = {k: torch.as_tensor(v) for k, v in learner.buffer.data.items()}
+    chunks = learner._chunks(t, learner._actor_features(t), t["masks"].reshape(-1), learner.buffer.data)
+    dist, rows = learner._chunk_policy(chunks, torch.tensor([0]))
+    assert dist is None and len(rows) == 0
+    m = learner.update()
+    assert np.isfinite(m["losses/actor"]) and m["train/agent_steps"] == 3 * 8 * 2
+
+
 def test_recurrent_state_dict_round_trip_gives_the_same_actions_and_updates():
     spec = env_spec(make_env("navigation", n_agents=3, max_steps=10))
     a = make_learner("mappo", spec, RNN, seed=1)

@@ -494,7 +494,7 @@ class MAPPO(Learner):
                     dist, v = self._policy_and_value(xa[mb], xc[mb])
                 else:  # mb: chunk ids -> the policy on their agent-steps, and those steps' flat rows
                     dist, mb = self._chunk_policy(chunks, mb)
-                    if not len(mb):  # every robot of these chunks out of play: nothing to learn from
+                    if dist is None:  # every robot of these chunks out of play: nothing to learn from
                         continue
                     v = self._critic_forward(xc[mb])
                 v = v.squeeze(-1)
@@ -567,13 +567,16 @@ class MAPPO(Learner):
                 "rows": chunked(rows.reshape(T, B, N))}
 
     def _chunk_policy(self, chunks: dict[str, Tensor], ids: Tensor | None = None):
-        """(the policy on the agent-steps in play of chunks `ids` (all: None), their flat rows)."""
+        """(the policy on the agent-steps in play of chunks `ids` (all: None), their flat rows);
+        the policy is None where no robot of those chunks is in play."""
         x, h0, first, rows = chunks["x"], chunks["h0"], chunks["first"], chunks["rows"]
         if ids is not None:
             x, h0, first, rows = x[:, ids], h0[ids], first[:, ids], rows[:, ids]
-        out = self.actor.unroll(x, h0, first).reshape(-1, self.A)
         rows = rows.reshape(-1)
         live = rows >= 0
+        if not live.any():
+            return None, rows[live]
+        out = self.actor.unroll(x, h0, first).reshape(-1, self.A)
         return self._policy_of(out[live]), rows[live]
 
     def _logp(self, dist, actions: Tensor) -> Tensor:
