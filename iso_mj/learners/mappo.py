@@ -326,7 +326,7 @@ class MAPPO(Learner):
     def act(self, obs: np.ndarray, masks: np.ndarray, explore: bool, carry: np.ndarray | None = None) -> ActOutput:
         x = self._actor_in(torch.as_tensor(obs, dtype=torch.float32))
         if self.config.recurrent:
-            h = torch.zeros(*x.shape[:2], self.config.rnn_hidden) if carry is None else torch.as_tensor(carry)
+            h = torch.as_tensor(self.initial_carry(len(x)) if carry is None else carry)
             out, h = self.actor.step(x, h)
             return self._sample(out, explore, h.numpy())
         return self._sample(forward_fast(self.actor, x), explore, carry)
