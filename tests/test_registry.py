@@ -74,6 +74,15 @@ def test_versions_and_ids_come_from_the_env_classes():
         assert spec.id == f"{name}_v{spec.env_class.version}" == make_env(name, n_agents=1).name
 
 
+def test_world_family_reads_plain_names_versioned_ids_and_presets():
+    from iso_mj.worlds.registry import world_family
+
+    for name in ("collection", "collection_v1", "collection-easy", "collection-hard"):
+        assert world_family(name) == "collection"
+    assert world_family("navigation_v0") == "navigation" != world_family("defense")
+    assert world_family("my_world_v2") == "my_world"  # an underscore inside a name is kept
+
+
 @pytest.mark.parametrize("world", sorted(WORLDS))
 def test_viz_logs_the_worlds_own_reward_terms_and_they_add_up(tmp_path, monkeypatch, world):
     """Issue 16: viz re-derived navigation's reward without reward_progress, so the logged

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import re
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -111,23 +110,18 @@ def run_episodes(
 PAPER_NOISE_CLAIM = {"sigma": 0.1, "tsr_drop_percent": 3.2}  # the paper: sigma = 0.1 costs 3.2% TSR
 
 
-def _world_family(name: str) -> str:
-    """collection for collection, collection_v1 and collection-easy."""
-    return re.sub(r"_v\d+$", "", name.partition("-")[0])
-
-
 def trained_env_config(payload: dict, world: str | None = None) -> dict:
     """The env settings a checkpoint was trained with that differ from `world`'s own (default:
     the world it trained on), for playing it there as it trained: its run's resolved world
     config, the seed left out; {} when `world` is another world, or for a checkpoint that
     predates the record."""
-    from iso_mj.worlds.registry import world_config
+    from iso_mj.worlds.registry import world_config, world_family
 
     resolved = payload.get("resolved_config") or {}
     trained = resolved.get("env") or {}
     meta = resolved.get("meta") or {}
     name = meta.get("world") or trained.get("name")
-    if not name or (world is not None and _world_family(world) != _world_family(name)):
+    if not name or (world is not None and world_family(world) != world_family(name)):
         return {}
     settings = {**(trained.get("config") or {}), **(meta.get("env") or {})}
     settings.pop("seed", None)

@@ -46,10 +46,22 @@ register(collection.SPEC)
 register(defense.SPEC)
 
 
+def _split_version(name: str) -> tuple[str, str]:
+    """("collection", "1") for the versioned id "collection_v1"; (name, "") for any other name."""
+    versioned = re.fullmatch(r"(.+)_v(\d+)", name)
+    return (versioned[1], versioned[2]) if versioned else (name, "")
+
+
+def world_family(name: str) -> str:
+    """The plain world name behind a plain name, a versioned id or a preset: "collection" for
+    "collection", "collection_v1" and "collection-easy" (unregistered names pass through)."""
+    return _split_version(name)[0].partition("-")[0]
+
+
 def spec(name: str) -> WorldSpec:
     """The spec of world `name` (its plain name or a versioned id `name_vN`); ConfigError
     naming the known worlds otherwise."""
-    key = name.rpartition("_v")[0] if re.fullmatch(r".+_v\d+", name) else name
+    key = _split_version(name)[0]
     if key not in WORLDS:
         raise ConfigError(f"unknown world {name!r}; known worlds: {', '.join(sorted(WORLDS))}")
     return WORLDS[key]
@@ -93,7 +105,7 @@ def world_config(name: str, **overrides: Any) -> tuple[WorldSpec, WorldConfig]:
         s = WORLDS[world]
         return s, _config(world, s.config_class, {**_preset_values(name), **overrides})
     s = spec(name)
-    version = name.rpartition("_v")[2] if re.fullmatch(r".+_v\d+", name) else ""
+    version = _split_version(name)[1]
     if version and int(version) != s.version:
         raise ConfigError(f"{name!r}: this release has {s.id} (results depend on the version)")
     return s, _config(s.name, s.config_class, overrides)
