@@ -7,14 +7,15 @@ Plays a run's checkpoint (greedy, or sampled with ``--sampled``) on fresh episod
 (seeds ``--seed``, ``--seed`` + 1, ...) of the world and config it was trained on, and
 reports, for the steps from ``--late`` on (after the opening rush):
 
-* success, deliveries and the team's return by term, per episode;
+* success, deliveries (light and heavy apart: a heavy one needs two robots) and the team's
+  return by term, per episode;
 * robots holding nothing: how often they stand still (speed < 0.05 m/s), how often that
   is next to another robot (centres within ``CROWD`` m: a jam) or alone while a resource
   still needs a hand (parked), and their action mix (grip and release with nothing held
   keep the wheels' last command, so a robot whose last command was stop stays parked);
 * robots holding a resource: how often they stand still, and how often next to another
   robot; how often the resource has more holders than it needs (a light one needs 1 hand,
-  a heavy one 2), how often a heavy one is held alone, and their action mix;
+  a heavy one 2), how often a heavy one is held alone or by its two, and their action mix;
 * grips that join a resource someone already holds, out of all grips.
 
 The figures in the closing notes' behaviour checks come from this tool.
@@ -61,8 +62,8 @@ def main() -> int:
     n_actions = len(ACTIONS)
     free_mix, held_mix = np.zeros(n_actions), np.zeros(n_actions)
     free_steps = free_still = free_jammed = free_parked = held_steps = held_still = held_jammed = 0
-    over_held = heavy_alone = grips = joins = 0
-    successes = delivered = 0
+    over_held = heavy_alone = heavy_pair = grips = joins = 0
+    successes = delivered = delivered_heavy = 0
     for ep in range(args.episodes):
         obs, _ = env.reset(seed=args.seed + ep)
         new_episode = True
@@ -93,6 +94,7 @@ def main() -> int:
                 held_steps += int(holding.sum())
                 over_held += int((holding & (holders[held] > need)).sum())
                 heavy_alone += int((holding & env.heavy[held] & (holders[held] == 1)).sum())
+                heavy_pair += int((holding & env.heavy[held] & (holders[held] == 2)).sum())
             obs, _, _, _, _ = env.step(acts)
             took = free & (env.grip >= 0) & (a == GRIP)  # grips that took hold this step
             grips += int(took.sum())
@@ -100,9 +102,11 @@ def main() -> int:
         stats = env.episode_stats
         successes += int(stats["success"])
         delivered += int(stats["delivered"])
+        heavy_home = int((env.delivered & env.heavy).sum())
+        delivered_heavy += heavy_home
         terms = " ".join(f"{k.removeprefix('return_')} {v:.1f}" for k, v in stats.items() if k.startswith("return_"))
         print(f"episode {ep} (seed {args.seed + ep}): success {int(stats['success'])}, delivered "
-              f"{int(stats['delivered'])}, {env.step_count} steps; return {stats['return']:.1f} ({terms})")
+              f"{int(stats['delivered'])} ({heavy_home} heavy), {env.step_count} steps; return {stats['return']:.1f} ({terms})")
 
     def share(x: int, of: int) -> str:
         return f"{x / of:.2f}" if of else "n/a"
@@ -113,13 +117,14 @@ def main() -> int:
 
     mode = "sampled" if args.sampled else "greedy"
     print(f"\n{mode}, {args.episodes} episodes: TSR {successes / args.episodes:.2f}, "
-          f"{delivered / args.episodes:.1f} of {env.config.n_resources} resources delivered an episode")
+          f"{delivered / args.episodes:.1f} of {env.config.n_resources} resources delivered an episode, "
+          f"{delivered_heavy / args.episodes:.1f} of them of the {env.config.n_heavy} heavy")
     print(f"from step {args.late} on, robots holding nothing ({free_steps} robot-steps): still {share(free_still, free_steps)} "
           f"(jammed, another robot within {CROWD} m: {share(free_jammed, free_steps)}; parked alone while a resource needs "
           f"a hand: {share(free_parked, free_steps)}); actions: {mix(free_mix)}")
     print(f"robots holding a resource ({held_steps} robot-steps): still {share(held_still, held_steps)} (jammed "
           f"{share(held_jammed, held_steps)}), more holders than it needs {share(over_held, held_steps)}, "
-          f"a heavy one alone {share(heavy_alone, held_steps)}; actions: {mix(held_mix)}")
+          f"a heavy one alone {share(heavy_alone, held_steps)}, a heavy one by two {share(heavy_pair, held_steps)}; actions: {mix(held_mix)}")
     print(f"grips onto a resource already held: {joins} of {grips}")
     return 0
 
