@@ -524,6 +524,28 @@ def test_split_among_holders_pays_a_team_the_same_however_many_hold_a_resource()
     assert [infos[f"robot_{i}"]["reward/delivery"] for i in range(3)] == pytest.approx([2.5, 2.5, 0.0])
 
 
+@pytest.mark.parametrize("split", [False, True])
+def test_carry_needs_hands_pays_a_heavy_resource_only_once_it_has_its_two(split):
+    """A heavy resource held alone cannot move: with carry_needs_hands its carry potential is
+    0 until the second robot hitches, then both get it (halved with the split), and a release
+    takes it from both; without the option the lone holder gets it at once."""
+    shaping = dict(reward_approach=0.5, reward_carry=0.5, split_among_holders=split)
+    alone, _ = _dock_heavy(first_only=True, **shaping)
+    assert alone.shaping_potentials()[1, 0] > 0.0  # first published: paid for a load it cannot move
+    env, _ = _dock_heavy(first_only=True, carry_needs_hands=True, **shaping)
+    assert env.grip[0] == 0 and (env.shaping_potentials()[1] == 0.0).all()
+    _, _, _, _, infos = env.step({"robot_0": STOP, "robot_1": GRIP})
+    assert env.holders()[0] == 2
+    gap = np.linalg.norm(env.resource_positions[0]) - env.config.depot_radius
+    full = 0.5 * (env._carry_span - gap)
+    each = full / 2 if split else full
+    np.testing.assert_allclose(env.shaping_potentials()[1], [each, each], atol=1e-9)
+    assert [infos[a]["reward/carry"] for a in ("robot_0", "robot_1")] == pytest.approx([each, each], abs=0.01)
+    _, _, _, _, infos = env.step({"robot_0": RELEASE, "robot_1": STOP})
+    assert env.grip[0] == -1 and (env.shaping_potentials()[1] == 0.0).all()
+    assert [infos[a]["reward/carry"] for a in ("robot_0", "robot_1")] == pytest.approx([-each, -each], abs=0.01)
+
+
 def test_shaping_pays_approach_and_carry_progress_and_never_punishes_grip_or_delivery():
     env = make_env("collection", n_agents=2, reward_approach=0.5, reward_carry=0.5)
     res = FAR.copy()
