@@ -50,3 +50,29 @@ def test_finished_runs_alone_read_as_before(tmp_path):
     assert agg["final_tsr_mean"] == pytest.approx(0.5) and agg["stopped_at"] == {}
     row = bench.comparison_table("navigation", {"mappo": agg}, threshold=0.5).splitlines()[2]
     assert row.startswith("| mappo | 2 | 50.0 [") and "1/2 (200k, never)" in row
+
+
+def test_invocations_sharing_an_out_wait_for_one_random_policy_evaluation(tmp_path, monkeypatch, capsys):
+    """Two invocations started together (one per seed) into one --out: the second finds the
+    random policy's folder locked by the first and waits for its result instead of failing."""
+    from iso_mj.experiment import runner
+    from iso_mj.experiment.run_folder import RunFolder, RunFolderInUse
+
+    holder = RunFolder.open(tmp_path / "random")  # the first invocation, still evaluating
+    with pytest.raises(RunFolderInUse, match="in use by another iso-mj process"):
+        RunFolder.open(tmp_path / "random")
+    tries = []
+
+    def train(*_args, out, **_kwargs):  # the runner's first step: take the folder's lock
+        tries.append(out)
+        RunFolder.open(out).release()
+        return {"tsr": 1.0, "acr": 0.0}  # (a second evaluation: must not happen here)
+
+    def first_one_finishes_meanwhile(_seconds):
+        (tmp_path / "random" / "summary.json").write_text(json.dumps({"tsr": 0.0, "acr": -7.9}))
+        holder.release()
+
+    monkeypatch.setattr(runner, "train", train)
+    monkeypatch.setattr(bench.time, "sleep", first_one_finishes_meanwhile)
+    assert bench.random_baseline(None, {"run": {}}, tmp_path) == {"tsr": 0.0, "acr": -7.9}
+    assert tries == [tmp_path / "random"] and "waiting for another invocation" in capsys.readouterr().out

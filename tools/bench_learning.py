@@ -442,6 +442,27 @@ def plot(path: Path, title: str, results: dict, random: dict | None, threshold: 
     plt.close(fig)
 
 
+def random_baseline(args: argparse.Namespace, st: dict, base: Path, poll_s: float = 2.0) -> dict:
+    """The random policy's evaluation, shared by every invocation with this --out: read from
+    base/random when it is there, else run. Two invocations started together into one --out
+    (say, one per seed) do not race: the second waits for the first one's result."""
+    from iso_mj.experiment.run_folder import RunFolderInUse
+    from iso_mj.experiment.runner import train
+
+    path = base / "random" / "summary.json"
+    waiting = False
+    while not path.is_file():  # it does not change between invocations
+        try:
+            return train(lambda i: world_env(args, st), "random",
+                         {**st["run"], "steps": 1, "eval_every": 1, "seed": 0}, out=base / "random", force=True)
+        except RunFolderInUse:
+            if not waiting:
+                print(f"waiting for another invocation's random-policy evaluation in {base / 'random'}")
+                waiting = True
+            time.sleep(poll_s)
+    return json.loads(path.read_text())
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -491,12 +512,7 @@ def main() -> int:
         from iso_mj.worlds import make_env
         from iso_mj.experiment.runner import train
 
-        rnd_path = base / "random" / "summary.json"
-        if rnd_path.is_file():  # the random policy's evaluation does not change between invocations
-            rnd = json.loads(rnd_path.read_text())
-        else:
-            rnd = train(lambda i: world_env(args, st), "random",
-                        {**st["run"], "steps": 1, "eval_every": 1, "seed": 0}, out=base / "random", force=True)
+        rnd = random_baseline(args, st, base)
         print(f"random policy: TSR {rnd['tsr']}, ACR {rnd['acr']:.1f} on {args.eval_episodes} episodes")
         jobs = [(a, s) for a in args.algos for s in args.seeds]
         passthrough = [x for x in sys.argv[1:]]

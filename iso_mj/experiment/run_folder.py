@@ -37,7 +37,7 @@ from typing import Any
 
 from iso_mj.atomic import atomic_write, remove_stale_temporaries
 
-__all__ = ["RUN_FILES", "RunFolder", "RunFolderError"]
+__all__ = ["RUN_FILES", "RunFolder", "RunFolderError", "RunFolderInUse"]
 
 RUN_FILES = ("checkpoint.pt", "metrics.jsonl", "summary.json")  # what makes a folder "a run"
 LOCK_NAME = ".lock"
@@ -46,6 +46,10 @@ LOCK_NAME = ".lock"
 class RunFolderError(ValueError):
     """The run folder cannot be used as asked (in use, holds another run, not writable, or
     a resume that does not match the run it would continue); the message says what to do."""
+
+
+class RunFolderInUse(RunFolderError):
+    """Another live process holds the run folder's lock (a caller may wait for it)."""
 
 
 class RunFolder:
@@ -79,7 +83,7 @@ class RunFolder:
             holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
             os.close(fd)
             if error.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-                raise RunFolderError(
+                raise RunFolderInUse(
                     f"run folder {path} is in use by another iso-mj process (pid {holder}); wait for it to finish, "
                     "stop it, or choose another --out"
                 ) from None
