@@ -117,8 +117,8 @@ def main() -> int:
 
     mode = "sampled" if args.sampled else "greedy"
     print(f"\n{mode}, {args.episodes} episodes: TSR {successes / args.episodes:.2f}, "
-          f"{delivered / args.episodes:.1f} of {env.config.n_resources} resources delivered an episode, "
-          f"{delivered_heavy / args.episodes:.1f} of them of the {env.config.n_heavy} heavy")
+          f"{delivered / args.episodes:.1f} of {env.config.n_resources} resources delivered an episode"
+          + (f", {delivered_heavy / args.episodes:.1f} of them of the {env.config.n_heavy} heavy" if env.config.n_heavy else ""))
     print(f"from step {args.late} on, robots holding nothing ({free_steps} robot-steps): still {share(free_still, free_steps)} "
           f"(jammed, another robot within {CROWD} m: {share(free_jammed, free_steps)}; parked alone while a resource needs "
           f"a hand: {share(free_parked, free_steps)}); actions: {mix(free_mix)}")
