@@ -509,9 +509,6 @@ def main() -> int:
     print(f"{args.world} n={args.n} env {st['env'] or '(defaults)'}; run {st['run']}; learners {st['learners']}")
     base.mkdir(parents=True, exist_ok=True)
     if not args.aggregate_only:
-        from iso_mj.worlds import make_env
-        from iso_mj.experiment.runner import train
-
         rnd = random_baseline(args, st, base)
         print(f"random policy: TSR {rnd['tsr']}, ACR {rnd['acr']:.1f} on {args.eval_episodes} episodes")
         jobs = [(a, s) for a in args.algos for s in args.seeds]
