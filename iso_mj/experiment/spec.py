@@ -9,9 +9,10 @@ from __future__ import annotations
 from typing import Any
 
 import gymnasium
+import numpy as np
 
 from iso_mj.config import ConfigError
-from iso_mj.learners.base import EnvSpec
+from iso_mj.learners.base import EnvSpec, Mirror
 from iso_mj.rollout import Layout
 
 __all__ = ["env_spec"]
@@ -30,4 +31,19 @@ def env_spec(env: Any, layout: Layout | None = None) -> EnvSpec:
     if not isinstance(act, (gymnasium.spaces.Discrete, gymnasium.spaces.Box)):
         raise ConfigError(f"unsupported action space {act}: the runner handles Discrete and Box")
     layout = layout or Layout.of(env)
-    return EnvSpec(len(agents), layout.obs_dim, layout.state_dim, act, len(layout.intents), layout.intents)
+    return EnvSpec(len(agents), layout.obs_dim, layout.state_dim, act, len(layout.intents), layout.intents,
+                   _mirror(env, layout.obs_dim, act))
+
+
+def _mirror(env: Any, obs_dim: int, act: gymnasium.Space) -> Mirror | None:
+    """The world's left-right symmetry (``mirror_map()``: obs index, obs sign, action index),
+    if it declares one that fits its spaces; None otherwise (a wrapper that changes the
+    observations' or actions' size hides it)."""
+    mirror_map = getattr(env, "mirror_map", None)
+    maps = mirror_map() if callable(mirror_map) else None
+    if maps is None or not isinstance(act, gymnasium.spaces.Discrete):
+        return None
+    obs_index, obs_sign, action_index = (tuple(np.asarray(m).tolist()) for m in maps)
+    if len(obs_index) != obs_dim or len(action_index) != int(act.n):
+        return None
+    return Mirror(obs_index, obs_sign, action_index)

@@ -34,6 +34,7 @@ from iso_mj.config import ConfigError, _Strict, validate
 __all__ = [
     "ActOutput",
     "EnvSpec",
+    "Mirror",
     "Learner",
     "LearnerConfig",
     "LEARNERS",
@@ -56,8 +57,29 @@ class NonFiniteLossError(FloatingPointError):
 
 
 @dataclass(frozen=True)
+class Mirror:
+    """A left-right symmetry of a world, as index maps a learner can apply to arrays.
+
+    Mirroring the world (every robot, resource and target reflected across the arena's x
+    axis) turns a robot's observation o into ``o[obs_index] * obs_sign`` and its action a
+    into ``action_index[a]`` (left and right swapped), and maps the world's dynamics and
+    rewards onto themselves. A policy may use it as a prior (MAPPO's ``mirror_symmetric``)."""
+
+    obs_index: tuple[int, ...]
+    obs_sign: tuple[float, ...]
+    action_index: tuple[int, ...]
+
+    def __post_init__(self):
+        d, n = len(self.obs_index), len(self.action_index)
+        if len(self.obs_sign) != d or sorted(self.obs_index) != list(range(d)) or sorted(self.action_index) != list(range(n)):
+            raise ValueError(f"a Mirror needs permutations of range(obs_dim) and range(n_actions) and one sign per "
+                             f"observation column; got {d} indices, {len(self.obs_sign)} signs, actions {self.action_index}")
+
+
+@dataclass(frozen=True)
 class EnvSpec:
-    """What a learner may know about the env: sizes and spaces, nothing else."""
+    """What a learner may know about the env: sizes and spaces (and its mirror symmetry, if it
+    declares one), nothing else."""
 
     n_agents: int
     obs_dim: int
@@ -65,6 +87,7 @@ class EnvSpec:
     action_space: gymnasium.Space  # the same for every agent
     n_intents: int = 0  # size of env.intents; 0 = the env gives no intention labels
     intents: tuple[str, ...] = ()
+    mirror: Mirror | None = None
 
     @property
     def discrete(self) -> bool:
@@ -86,6 +109,7 @@ class EnvSpec:
         d = asdict(self)
         d["action_space"] = space
         d["intents"] = list(self.intents)
+        d["mirror"] = None if self.mirror is None else {k: list(v) for k, v in asdict(self.mirror).items()}
         return d
 
     @classmethod
@@ -96,8 +120,9 @@ class EnvSpec:
         else:
             space = gymnasium.spaces.Box(np.array(sp["low"], np.float32), np.array(sp["high"], np.float32),
                                          tuple(sp["shape"]), np.float32)
+        mirror = d.get("mirror")  # checkpoints before 2026-12-23 have none
         return cls(d["n_agents"], d["obs_dim"], d["state_dim"], space, d.get("n_intents", 0),
-                   tuple(d.get("intents", ())))
+                   tuple(d.get("intents", ())), Mirror(**{k: tuple(v) for k, v in mirror.items()}) if mirror else None)
 
 
 class Transition(NamedTuple):

@@ -110,6 +110,9 @@ class ISOMAGCGConfig(MAPPOConfig, ISOSettings):
         if self.recurrent:
             raise ValueError("recurrent: ISO-MAGCG's actor is an MLP on [o_i, GAIN's intention] (Eq. 7); "
                              "the recurrent actor is MAPPO's and IPPO's")
+        if self.mirror_symmetric:
+            raise ValueError("mirror_symmetric: ISO-MAGCG's actor also reads GAIN's intentions, which have no "
+                             "mirror map; the mirror-symmetric actor is MAPPO's and IPPO's")
         return self
 
 

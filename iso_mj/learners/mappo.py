@@ -18,6 +18,11 @@ world: each chunk starts from its stored state and zeroes it where an episode st
 reproduce the acting policy exactly, and a minibatch is a random set of chunks.  The value
 stays an MLP on its global input.
 
+Mirror-symmetric actor (``mirror_symmetric``, for a world that declares a left-right
+symmetry, ``EnvSpec.mirror``): the actor, MLP or GRU, is wrapped in ``MirrorSymmetric``, whose
+logits are the mean of the net's on o and, with left and right swapped back, on the mirror
+image of o; so pi(mirror(a) | mirror(o)) = pi(a | o) holds exactly, from the first update on.
+
 Rollout.  ``observe`` fills a buffer of T = ``rollout_length`` steps x B worlds x N
 slots; ``update`` does nothing ({}) until it is full, then runs PPO on it and empties it.
 The behaviour log-probabilities and values are recomputed at the start of ``update``
@@ -60,6 +65,7 @@ import torch.nn.functional as F
 from pydantic import Field, model_validator
 from torch import Tensor, nn
 
+from iso_mj.config import ConfigError
 from iso_mj.learners.base import (
     ActOutput,
     EnvSpec,
@@ -69,7 +75,7 @@ from iso_mj.learners.base import (
     Transition,
     register,
 )
-from iso_mj.models.nets import Activation, GRUPolicy, ValueNorm, forward_fast, ortho_mlp
+from iso_mj.models.nets import Activation, GRUPolicy, MirrorSymmetric, ValueNorm, forward_fast, ortho_mlp
 
 __all__ = ["MAPPO", "MAPPOConfig", "RolloutBuffer", "gae", "same_world"]
 
@@ -111,6 +117,12 @@ class MAPPOConfig(LearnerConfig):
         "chunk_length steps that start from the GRU state stored when acting. The value stays an MLP on its "
         "global input."))
     rnn_hidden: int = Field(64, ge=1, description="GRU units of the recurrent actor (MAPPO code: hidden_size 64).")
+    mirror_symmetric: bool = Field(False, description=(
+        "An actor that is mirror-symmetric by construction (models.nets.MirrorSymmetric), for a world that "
+        "declares a left-right symmetry (collection: Mirror in its spec table): its logits are the mean of the "
+        "net's on the observation and, left and right swapped back, on its mirror image, so the policy turns "
+        "right where it would turn left in the mirrored world. Without it every collection policy trained "
+        "here steered one way only. MLP and GRU actors; Discrete actions."))
     chunk_length: int = Field(16, ge=1, description=(
         "Steps per training chunk of the recurrent actor (MAPPO code: data_chunk_length 10); must divide "
         "rollout_length."))
@@ -248,6 +260,9 @@ class MAPPO(Learner):
             else:
                 self.actor = ortho_mlp(self._actor_dim(), cfg.actor_hidden, A, cfg.activation, out_gain=0.01)
             self.critic = ortho_mlp(self._critic_dim(), cfg.critic_hidden, 1, cfg.activation, out_gain=1.0)
+        if cfg.mirror_symmetric:
+            self.actor = self._mirrored(self.actor)
+        self._carry_size = self.actor.hidden if cfg.recurrent else 0  # a mirrored GRU carries two states
         self.log_std = nn.Parameter(torch.full((A,), float(cfg.log_std_init))) if not spec.discrete else None
         actor_params = list(self.actor.parameters()) + ([self.log_std] if self.log_std is not None else [])
         self.actor_opt = torch.optim.Adam(actor_params, lr=cfg.lr_actor, eps=cfg.adam_eps)
@@ -255,7 +270,7 @@ class MAPPO(Learner):
         self.value_norm = ValueNorm()
         self.gen = torch.Generator().manual_seed(seed)  # sampling and minibatch order: own stream
         # the recurrent actor's rollout also keeps the GRU state that went into each act
-        extra = {"carry": ((N, cfg.rnn_hidden), np.float32)} if cfg.recurrent else None
+        extra = {"carry": ((N, self._carry_size), np.float32)} if cfg.recurrent else None
         self.buffer = RolloutBuffer(cfg.rollout_length, spec, extra)
         self.n_updates = 0
         self._last: tuple[np.ndarray, np.ndarray] | None = None  # (env actions, unclipped normalised) of the last explore act
@@ -266,6 +281,20 @@ class MAPPO(Learner):
             self._bounded = bool(np.isfinite(low).all() and np.isfinite(high).all())
             self._low, self._high = (low, high) if self._bounded else (np.zeros_like(low), np.zeros_like(low))
             self._shape = tuple(space.shape)
+
+    def _mirrored(self, actor: nn.Module) -> MirrorSymmetric:
+        """``actor`` made mirror-symmetric with the world's Mirror (the agent-id columns stay put);
+        ConfigError where the world declares none or the actions are not Discrete."""
+        mirror = self.spec.mirror
+        if mirror is None or not self.spec.discrete:
+            raise ConfigError(
+                "mirror_symmetric needs a world with Discrete actions that declares a left-right symmetry "
+                "(mirror_map(): collection, with its depot on the x axis); this env declares none")
+        ids = self._eye.shape[1]
+        d = self.spec.obs_dim
+        in_index = list(mirror.obs_index) + list(range(d, d + ids))
+        in_sign = list(mirror.obs_sign) + [1.0] * ids
+        return MirrorSymmetric(actor, torch.tensor(in_index), torch.tensor(in_sign), torch.tensor(mirror.action_index))
 
     # ------------------------------------------------------------------ inputs
 
@@ -320,7 +349,7 @@ class MAPPO(Learner):
 
     def initial_carry(self, batch: int) -> np.ndarray | None:
         """The recurrent actor's GRU state (batch, N, H), zeros; None for the MLP actor."""
-        return np.zeros((batch, self.N, self.config.rnn_hidden), np.float32) if self.config.recurrent else None
+        return np.zeros((batch, self.N, self._carry_size), np.float32) if self.config.recurrent else None
 
     @torch.inference_mode()  # act outputs leave as numpy: no autograd bookkeeping at all
     def act(self, obs: np.ndarray, masks: np.ndarray, explore: bool, carry: np.ndarray | None = None) -> ActOutput:

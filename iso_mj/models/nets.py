@@ -10,6 +10,10 @@ policy head, so the first policy is near uniform; 1 for a value head).
 window from a stored start state, zeroing it before steps that start an episode (the
 off-policy learners' ``AgentRNN`` uses it too).
 
+``MirrorSymmetric``: an actor (an ``ortho_mlp`` or a ``GRUPolicy``) made mirror-symmetric by
+construction, for a world that declares a left-right symmetry (``EnvSpec.mirror``): the
+outputs are the mean of the net's on the observation and, mapped back, on its mirror image.
+
 ``ValueNorm``: running mean and variance of the value targets with bias correction
 (an exponential average debiased as Adam debiases its moments), the "ValueNorm" of the
 MAPPO paper (Yu et al. 2022, section 4.1).  The value net learns normalised targets;
@@ -25,7 +29,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-__all__ = ["GRUPolicy", "ValueNorm", "forward_fast", "gru_unroll", "ortho_mlp"]
+__all__ = ["GRUPolicy", "MirrorSymmetric", "ValueNorm", "forward_fast", "gru_unroll", "ortho_mlp"]
 
 Activation = Literal["tanh", "relu"]
 
@@ -59,7 +63,10 @@ _FUNCTIONAL = {nn.Tanh: torch.tanh, nn.ReLU: torch.relu}
 
 def forward_fast(net: nn.Sequential, x: Tensor) -> Tensor:
     """``net(x)`` for an ``ortho_mlp`` without nn.Module call overhead (about half the time of
-    a tiny net's forward on CPU); same numbers, for the per-step act() under no_grad."""
+    a tiny net's forward on CPU); same numbers, for the per-step act() under no_grad. A net
+    that is not an ``nn.Sequential`` (``MirrorSymmetric``) is simply called."""
+    if not isinstance(net, nn.Sequential):
+        return net(x)
     for layer in net:
         x = F.linear(x, layer.weight, layer.bias) if isinstance(layer, nn.Linear) else _FUNCTIONAL[type(layer)](x)
     return x
@@ -115,6 +122,47 @@ class GRUPolicy(nn.Module):
     def unroll(self, x: Tensor, h0: Tensor, first: Tensor) -> Tensor:
         """Outputs (L, M, N, out) of a window x (L, M, N, in) from h0 (M, N, H); see ``gru_unroll``."""
         return self.head(gru_unroll(self.rnn, self.trunk(x), h0, first))
+
+
+class MirrorSymmetric(nn.Module):
+    """out(x) = (f(x) + f(m(x))[out_index]) / 2, with m(x) = x[in_index] * in_sign a mirror
+    (an involution) of the input and out_index the mirror of the outputs (a Discrete
+    policy's logits: left and right swapped). Then out(m(x)) = out(x)[out_index] exactly: the
+    policy acts on a mirrored observation as the mirror image of how it acts on the original,
+    so it cannot settle on turning one way only (every collection policy trained without it
+    did). Wraps an ``ortho_mlp`` (``forward``) or a ``GRUPolicy`` (``step``, ``unroll``; the GRU
+    runs on both streams, so the carry is two GRU states side by side: ``hidden`` = 2 H)."""
+
+    def __init__(self, net: nn.Module, in_index: Tensor, in_sign: Tensor, out_index: Tensor):
+        super().__init__()
+        self.net = net
+        self.register_buffer("in_index", torch.as_tensor(in_index, dtype=torch.long))
+        self.register_buffer("in_sign", torch.as_tensor(in_sign, dtype=torch.float32))
+        self.register_buffer("out_index", torch.as_tensor(out_index, dtype=torch.long))
+        self.hidden = 2 * net.hidden if isinstance(net, GRUPolicy) else 0
+
+    def mirror(self, x: Tensor) -> Tensor:
+        """The mirror image of inputs x (..., in)."""
+        return x[..., self.in_index] * self.in_sign
+
+    def _merge(self, y: Tensor, y_mirror: Tensor) -> Tensor:
+        return 0.5 * (y + y_mirror[..., self.out_index])
+
+    def forward(self, x: Tensor) -> Tensor:
+        both = forward_fast(self.net, torch.stack([x, self.mirror(x)]))  # one batched pass for the two
+        return self._merge(both[0], both[1])
+
+    def step(self, x: Tensor, h: Tensor) -> tuple[Tensor, Tensor]:
+        H = self.net.hidden
+        y, h = self.net.step(torch.stack([x, self.mirror(x)]), torch.stack([h[..., :H], h[..., H:]]))
+        return self._merge(y[0], y[1]), torch.cat([h[0], h[1]], -1)
+
+    def unroll(self, x: Tensor, h0: Tensor, first: Tensor) -> Tensor:
+        """As ``GRUPolicy.unroll``: x (L, M, N, in), h0 (M, N, 2 H) -> outputs (L, M, N, out)."""
+        H, M = self.net.hidden, x.shape[1]
+        y = self.net.unroll(torch.cat([x, self.mirror(x)], 1), torch.cat([h0[..., :H], h0[..., H:]], 0),
+                            torch.cat([first, first], 1))
+        return self._merge(y[:, :M], y[:, M:])
 
 
 class ValueNorm(nn.Module):

@@ -20,6 +20,7 @@
 | Success | every resource delivered |
 | Infos | per robot: `position`, `velocity` (2,), `heading` (yaw, rad), `grip` (index of the gripped resource, -1 for none), `nearest_distance` (to the nearest other robot, inf when alone), `reward/<term>` (this step's reward by term, one flat number each, so TorchRL's wrapper can stack infos: `reward/step`, `reward/delivery`, `reward/coop`, `reward/contact`, `reward/approach`, `reward/carry`; they sum to the reward; `env.reward_terms` has the team's sums of the last step); shared arrays: `resource_positions` (R, 2), `delivered` (R,), `heavy` (R,), `depot` (2,). `env.episode_stats` has `return_<term>` (the team's return of each term) beside `return`, `delivered` and `coop_steps` (robot-steps paid by coop) |
 | Presets | a difficulty ladder from the config (`n_resources`, `n_heavy`, `arena_size`, `max_steps`): `scenarios/collection-easy.yaml` (4 light resources, 10 m arena, 400 steps), the default `scenarios/collection.yaml`, `scenarios/collection-hard.yaml` (12 resources, 5 heavy, 18 m, 800 steps); a preset lists only what it changes from the default; `make_env("collection-easy", ...)`, `iso-mj env collection-easy`, `--scenario collection-easy` |
+| Mirror | `mirror_map()`: the arena, the depot (on the x axis, as by default) and the robots are their own mirror image across the x axis, so reflecting the world negates the y of every (x, y) pair in the observation (world and robot frame), the heading's sin and the yaw rate, and swaps the left and right actions (and, with `observe_motion`, their motion columns). MAPPO's `mirror_symmetric` builds from it an actor that acts on a mirrored observation as the mirror image of how it acts on the original |
 | Intents | Collect, Transport, Cooperate, Explore; with `intent_labels`, `infos[agent]["intent"]` is the online rule label (`iso_mj.intent.rules.CollectionLabeller`, an index into `env.intents`) |
 
 Bump the version when rewards, observations or dynamics change: results depend on it.
@@ -110,6 +111,28 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
 
     def _make_action_space(self) -> gymnasium.spaces.Discrete:
         return gymnasium.spaces.Discrete(N_ACTIONS)
+
+    def mirror_map(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The world's left-right symmetry (see Mirror in the spec table): (obs index, obs sign,
+        action index) such that reflecting the world across the x axis turns an observation o
+        into o[obs index] * obs sign and an action a into action index[a]; None when the depot
+        is off the x axis (the arena is then not its own mirror image)."""
+        if self.config.depot_position[1] != 0.0:
+            return None
+        L = self._layout
+        index = np.arange(L.dim)
+        sign = np.ones(L.dim, dtype=np.float32)
+        # y and sin: every (x, y) pair in the world or robot frame, the heading, the yaw rate
+        for block in ("position", "heading", "velocity", "depot", "res_pos", "nb_pos"):
+            cols = L.full[block]
+            sign[cols.start + 1:cols.stop:2] = -1.0
+        sign[L["yaw_rate"]] = -1.0
+        actions = np.arange(N_ACTIONS)
+        actions[[LEFT, RIGHT]] = RIGHT, LEFT
+        if self.config.observe_motion:  # the wheels' command: left and right swap too
+            motion = L["motion"].start
+            index[[motion + LEFT, motion + RIGHT]] = motion + RIGHT, motion + LEFT
+        return index, sign, actions
 
     def _make_observation_space(self) -> gymnasium.spaces.Box:
         return gymnasium.spaces.Box(-OBS_CLIP, OBS_CLIP, (self._layout.dim,), dtype=np.float32)
