@@ -94,9 +94,10 @@ def _rollout(learner, spec, rng, steps: int, B: int = 3):
     return np.stack(logits)
 
 
-def test_training_chunks_reproduce_the_policy_that_acted():
+@pytest.mark.parametrize("mirror_symmetric", [False, True])  # True: the GRU runs on two streams, one mirrored
+def test_training_chunks_reproduce_the_policy_that_acted(mirror_symmetric):
     spec = env_spec(make_env("collection", n_agents=3, max_steps=10))
-    learner = make_learner("mappo", spec, RNN, seed=0)
+    learner = make_learner("mappo", spec, {**RNN, "mirror_symmetric": mirror_symmetric}, seed=0)
     rng = np.random.default_rng(0)
     acted = _rollout(learner, spec, rng, steps=16)  # (T, B, N, A)
     data = learner.buffer.data
