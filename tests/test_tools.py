@@ -67,3 +67,18 @@ def test_plot_variants_averages_the_seeds_that_reached_each_evaluation(tmp_path)
     assert mean == pytest.approx([0.1, 0.6, 1.0])
     assert low[0] < 0.1 < high[0] and low[2] == high[2] == 1.0  # one seed: no interval
     assert plot.mean_band(plot.curves(tmp_path / "world_n2", "mappo"), "tsr_sampled")[0] == []
+
+
+def test_collection_behaviour_reports_the_heuristics_pace_and_its_two_way_steering(tmp_path, monkeypatch, capsys):
+    behaviour = tool("collection_behaviour")
+    run = {"steps": 64, "num_envs": 1, "eval_every": 64, "eval_episodes": 1}
+    train(lambda i: make_env("collection-easy", n_agents=3), "mappo", run,
+          {"actor_hidden": [8], "critic_hidden": [8], "rollout_length": 32}, out=tmp_path / "easy")
+    monkeypatch.setattr("sys.argv", ["collection_behaviour", str(tmp_path / "easy"), "--episodes", "1", "--heuristic"])
+    assert behaviour.main() == 0
+    out = capsys.readouterr().out
+    assert "heuristic, 1 episodes: TSR 1.00, 4.0 of 4 resources delivered" in out
+    pace = out.splitlines()[-1]
+    assert pace.startswith("pace: ") and "(median of 4)" in pace  # four grips, each delivered
+    left = float(pace.split("turn left on ")[1].split()[0])
+    assert 0.2 < left < 0.8  # the script steers both ways

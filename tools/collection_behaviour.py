@@ -16,7 +16,14 @@ reports, for the steps from ``--late`` on (after the opening rush):
 * robots holding a resource: how often they stand still, and how often next to another
   robot; how often the resource has more holders than it needs (a light one needs 1 hand,
   a heavy one 2), how often a heavy one is held alone or by its two, and their action mix;
-* grips that join a resource someone already holds, out of all grips.
+* grips that join a resource someone already holds, out of all grips;
+* pace, over the whole episode: how long a robot goes from holding nothing to a grip, how
+  long a hold lasts to its delivery, how far a held resource gets towards the depot a step,
+  and the turn balance (the share of the steps with the wheels turning that turn left: a policy that steers one
+  way only must turn 330 degrees for a 30 degree correction).
+
+``--heuristic`` plays the scripted policy on the same world and episodes instead, for a
+side-by-side reference.
 
 The figures in the closing notes' behaviour checks come from this tool.
 """
@@ -44,10 +51,12 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=100, help="first episode seed (training evaluations draw their own from the run seed)")
     ap.add_argument("--sampled", action="store_true", help="sample actions instead of the greedy argmax")
     ap.add_argument("--late", type=int, default=100, help="count steps from this one on")
+    ap.add_argument("--heuristic", action="store_true", help="play the scripted policy instead of the checkpoint")
     args = ap.parse_args()
 
     from iso_mj.experiment.checkpoints import CheckpointError, load_policy, open_run
-    from iso_mj.worlds.collection.task import GRIP, RELEASE
+    from iso_mj.worlds.collection.heuristic import collection_heuristic
+    from iso_mj.worlds.collection.task import GRIP, LEFT, RELEASE, RIGHT
 
     assert ACTIONS[GRIP] == "grip" and ACTIONS[RELEASE] == "release", "ACTIONS must follow the world's action ids"
 
@@ -57,18 +66,25 @@ def main() -> int:
         sys.exit(str(error))
     if not saved["env"]["name"].startswith("collection"):
         sys.exit(f"{args.run} was trained on {saved['env']['name']}; this tool reads collection runs")
-    policy = load_policy(checkpoint, env, explore=args.sampled)
+    policy = None if args.heuristic else load_policy(checkpoint, env, explore=args.sampled)
 
     n_actions = len(ACTIONS)
     free_mix, held_mix = np.zeros(n_actions), np.zeros(n_actions)
     free_steps = free_still = free_jammed = free_parked = held_steps = held_still = held_jammed = 0
     over_held = heavy_alone = heavy_pair = grips = joins = 0
     successes = delivered = delivered_heavy = 0
+    to_grip, to_delivery, progress = [], [], []  # pace: steps free before a grip, steps held before a delivery
+    turns = np.zeros(2)  # left, right: turning steps of every robot
     for ep in range(args.episodes):
         obs, _ = env.reset(seed=args.seed + ep)
         new_episode = True
+        free_for = np.zeros(env.n_agents, dtype=np.int64)
+        held_for = np.zeros(env.n_agents, dtype=np.int64)
         while env.agents:
-            acts = policy.act_dict(obs, env.possible_agents, new_episode=new_episode)
+            if policy is None:
+                acts = collection_heuristic(env)
+            else:
+                acts = policy.act_dict(obs, env.possible_agents, new_episode=new_episode)
             new_episode = False
             live = np.array([a in acts for a in env.possible_agents])
             a = np.array([acts.get(x, 0) for x in env.possible_agents])
@@ -95,7 +111,17 @@ def main() -> int:
                 over_held += int((holding & (holders[held] > need)).sum())
                 heavy_alone += int((holding & env.heavy[held] & (holders[held] == 1)).sum())
                 heavy_pair += int((holding & env.heavy[held] & (holders[held] == 2)).sum())
+            was_delivered, depot_gap = env.delivered.copy(), np.linalg.norm(env.resource_positions - env.depot, axis=1)
             obs, _, _, _, _ = env.step(acts)
+            motion = env.motion_commands  # the wheels' command this step (grip and release keep the last one)
+            turns += ((motion == LEFT) & live).sum(), ((motion == RIGHT) & live).sum()
+            gap_now = np.linalg.norm(env.resource_positions - env.depot, axis=1)
+            delivered_now = ~was_delivered & env.delivered
+            progress += (depot_gap - gap_now)[grip[holding & ~delivered_now[held]]].tolist()
+            to_grip += free_for[free & (env.grip >= 0)].tolist()
+            to_delivery += (held_for + 1)[holding & delivered_now[held]].tolist()
+            free_for = np.where(env.grip < 0, np.where(free, free_for + 1, 0), 0)
+            held_for = np.where(env.grip >= 0, np.where(holding, held_for + 1, 0), 0)
             took = free & (env.grip >= 0) & (a == GRIP)  # grips that took hold this step
             grips += int(took.sum())
             joins += int((took & (holders[np.maximum(env.grip, 0)] >= 1)).sum())
@@ -115,7 +141,7 @@ def main() -> int:
         total = counts.sum()
         return ", ".join(f"{name} {c / total:.2f}" for name, c in zip(ACTIONS, counts) if c) if total else "none"
 
-    mode = "sampled" if args.sampled else "greedy"
+    mode = "heuristic" if args.heuristic else "sampled" if args.sampled else "greedy"
     print(f"\n{mode}, {args.episodes} episodes: TSR {successes / args.episodes:.2f}, "
           f"{delivered / args.episodes:.1f} of {env.config.n_resources} resources delivered an episode"
           + (f", {delivered_heavy / args.episodes:.1f} of them of the {env.config.n_heavy} heavy" if env.config.n_heavy else ""))
@@ -126,6 +152,14 @@ def main() -> int:
           f"{share(held_jammed, held_steps)}), more holders than it needs {share(over_held, held_steps)}, "
           f"a heavy one alone {share(heavy_alone, held_steps)}, a heavy one by two {share(heavy_pair, held_steps)}; actions: {mix(held_mix)}")
     print(f"grips onto a resource already held: {joins} of {grips}")
+
+    def median(x: list) -> str:
+        return f"{np.median(x):.0f}" if x else "n/a"
+
+    print(f"pace: {median(to_grip)} steps from holding nothing to a grip (median of {len(to_grip)}), "
+          f"{median(to_delivery)} from a grip to its delivery (median of {len(to_delivery)}); a held resource "
+          f"gets {np.mean(progress) if progress else float('nan'):.3f} m closer to the depot a step; "
+          f"the wheels turn left on {share(int(turns[0]), int(turns.sum()))} of the turning steps")
     return 0
 
 

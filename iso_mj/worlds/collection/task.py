@@ -369,6 +369,12 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
         self._rel, self._dist = pairwise_offsets(self.positions, self._self_distance)  # [i, j] = p_j - p_i
 
     @property
+    def motion_commands(self) -> np.ndarray:
+        """(n,) each robot's wheel command now (STOP ... RIGHT): its last motion action, which
+        grip and release keep."""
+        return self._motion.copy()
+
+    @property
     def headings(self) -> np.ndarray:
         """(n,) yaw of each robot (rad)."""
         return np.arctan2(self.cos_sin[:, 1], self.cos_sin[:, 0])
