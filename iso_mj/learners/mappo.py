@@ -121,8 +121,8 @@ class MAPPOConfig(LearnerConfig):
         "An actor that is mirror-symmetric by construction (models.nets.MirrorSymmetric), for a world that "
         "declares a left-right symmetry (collection: Mirror in its spec table): its logits are the mean of the "
         "net's on the observation and, left and right swapped back, on its mirror image, so the policy turns "
-        "right where it would turn left in the mirrored world. Without it every collection policy trained "
-        "here steered one way only. MLP and GRU actors; Discrete actions."))
+        "right where it would turn left in the mirrored world. Collection policies trained without it turned "
+        "one way on 71-99 % of their turning steps. MLP and GRU actors; Discrete actions."))
     chunk_length: int = Field(16, ge=1, description=(
         "Steps per training chunk of the recurrent actor (MAPPO code: data_chunk_length 10); must divide "
         "rollout_length."))

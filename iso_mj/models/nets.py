@@ -129,8 +129,8 @@ class MirrorSymmetric(nn.Module):
     (an involution) of the input and out_index the mirror of the outputs (a Discrete
     policy's logits: left and right swapped). Then out(m(x)) = out(x)[out_index] exactly: the
     policy acts on a mirrored observation as the mirror image of how it acts on the original,
-    so it cannot settle on turning one way only (every collection policy trained without it
-    did). Wraps an ``ortho_mlp`` (``forward``) or a ``GRUPolicy`` (``step``, ``unroll``; the GRU
+    so it cannot settle on turning one way (collection policies trained without it turned one
+    way on 71-99 % of their turning steps). Wraps an ``ortho_mlp`` (``forward``) or a ``GRUPolicy`` (``step``, ``unroll``; the GRU
     runs on both streams, so the carry is two GRU states side by side: ``hidden`` = 2 H)."""
 
     def __init__(self, net: nn.Module, in_index: Tensor, in_sign: Tensor, out_index: Tensor):
