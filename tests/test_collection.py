@@ -313,6 +313,28 @@ def test_observe_motion_shows_the_wheels_command_that_grip_and_release_keep():
     np.testing.assert_array_equal(seen[:, 1, -5:], np.eye(5)[[STOP] * len(expected)])
 
 
+def test_observe_neighbour_velocity_shows_where_the_other_robot_goes_in_the_observers_frame():
+    runs = {}
+    for observe in (False, True):
+        env = make_env("collection", n_agents=2, observe_neighbour_velocity=observe)
+        env.reset(seed=0)
+        env.set_layout([[-2.0, -5.0], [-6.0, 3.0]], [np.pi / 2, 0.0], FAR)  # robot 0 faces +y, robot 1 +x
+        for _ in range(6):
+            obs, *_ = env.step({"robot_0": STOP, "robot_1": FORWARD})
+        runs[observe] = np.stack([obs["robot_0"], obs["robot_1"]])
+    plain, seen = runs[False], runs[True]
+    M = env.config.n_neighbours
+    assert seen.shape[-1] == plain.shape[-1] + 2 * M  # (x, y) for each of the M slots
+    np.testing.assert_array_equal(seen[:, :-2 * M], plain)  # v1's columns stay put
+    block = seen[:, -2 * M:]
+    np.testing.assert_array_equal(block[:, 2:], 0.0)  # one neighbour: the other slots are missing
+    speed = env.velocities[1, 0]
+    assert speed > 0.3  # robot 1 drives east
+    # robot 0 faces north, so an eastward velocity is to its right: (0, -speed) / 1.5 m/s
+    np.testing.assert_allclose(block[0, :2], [0.0, -speed / 1.5], atol=0.02)
+    np.testing.assert_allclose(block[1, :2], env.velocities[0] / 1.5, atol=1e-5)  # robot 0 stands still
+
+
 def _dock_heavy(first_only: bool = False, **config):
     """Two robots side by side at heavy resource 0, east of the depot, both gripping (or
     robot 0 alone)."""

@@ -33,7 +33,7 @@ def _mirrored(o: np.ndarray, mirror: Mirror) -> np.ndarray:
 def test_collection_mirror_maps_the_mirrored_world_onto_itself():
     # World b starts as world a reflected across the x axis and takes a's actions mirrored:
     # its observations stay a's, mirrored, through grips (until float rounding meets chaos).
-    a, b = (make_env("collection", observe_motion=True) for _ in range(2))
+    a, b = (make_env("collection", observe_motion=True, observe_neighbour_velocity=True) for _ in range(2))
     mirror = env_spec(a).mirror
     assert mirror is not None and mirror.action_index[LEFT] == RIGHT and mirror.action_index[RIGHT] == LEFT
     obs_a, _ = a.reset(seed=5)
