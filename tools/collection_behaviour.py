@@ -19,8 +19,8 @@ reports, for the steps from ``--late`` on (after the opening rush):
 * grips that join a resource someone already holds, out of all grips;
 * pace, over the whole episode: how long a robot goes from holding nothing to a grip, how
   long a hold lasts to its delivery, how far a held resource gets towards the depot a step,
-  and the turn balance (the share of the steps with the wheels turning that turn left: a policy that steers one
-  way only must turn 330 degrees for a 30 degree correction).
+  and the turn balance (the share of the steps with the wheels turning that turn left: a
+  policy that steers one way only must turn 330 degrees for a 30 degree correction).
 
 ``--heuristic`` plays the scripted policy on the same world and episodes instead, for a
 side-by-side reference.

@@ -61,7 +61,7 @@ def ortho_mlp(inp: int, hidden: tuple[int, ...], out: int, activation: Activatio
 _FUNCTIONAL = {nn.Tanh: torch.tanh, nn.ReLU: torch.relu}
 
 
-def forward_fast(net: nn.Sequential, x: Tensor) -> Tensor:
+def forward_fast(net: nn.Module, x: Tensor) -> Tensor:
     """``net(x)`` for an ``ortho_mlp`` without nn.Module call overhead (about half the time of
     a tiny net's forward on CPU); same numbers, for the per-step act() under no_grad. A net
     that is not an ``nn.Sequential`` (``MirrorSymmetric``) is simply called."""

@@ -57,9 +57,10 @@ def observation_layout(cfg: CollectionConfig) -> ObservationLayout:
     k = min(K, cfg.n_resources)  # resource slots that can be filled
     m = min(M, cfg.n_agents - 1)  # neighbours actually present
     size = cfg.arena_size
-    motion = [Block("motion", N_MOTIONS)] if cfg.observe_motion else []  # last, so v1's columns stay put
+    # The optional blocks come last, so v1's columns stay put.
+    optional = [Block("motion", N_MOTIONS)] if cfg.observe_motion else []
     if cfg.observe_neighbour_velocity:
-        motion.append(Block("nb_vel", 2 * M, 1.0 / MAX_SPEED, filled=2 * m))
+        optional.append(Block("nb_vel", 2 * M, 1.0 / MAX_SPEED, filled=2 * m))
     return ObservationLayout([
         Block("position", 2, 2.0 / size),
         Block("heading", 2),
@@ -74,7 +75,7 @@ def observation_layout(cfg: CollectionConfig) -> ObservationLayout:
         Block("nb_pos", 2 * M, 1.0 / size, filled=2 * m),
         Block("nb_grip", M, filled=m),
         Block("nb_present", M, filled=m),
-        *motion,
+        *optional,
     ])
 
 
@@ -125,15 +126,14 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
         index = np.arange(L.dim)
         sign = np.ones(L.dim, dtype=np.float32)
         # y and sin: every (x, y) pair in the world or robot frame, the heading, the yaw rate
-        pairs = ("position", "heading", "velocity", "depot", "res_pos", "nb_pos") + (
-            ("nb_vel",) if self.config.observe_neighbour_velocity else ())
-        for block in pairs:
-            cols = L.full[block]
-            sign[cols.start + 1:cols.stop:2] = -1.0
+        for block in ("position", "heading", "velocity", "depot", "res_pos", "nb_pos", "nb_vel"):
+            if block in L.full:  # nb_vel only with observe_neighbour_velocity
+                cols = L.full[block]
+                sign[cols.start + 1:cols.stop:2] = -1.0
         sign[L["yaw_rate"]] = -1.0
         actions = np.arange(N_ACTIONS)
         actions[[LEFT, RIGHT]] = RIGHT, LEFT
-        if self.config.observe_motion:  # the wheels' command: left and right swap too
+        if "motion" in L.full:  # the wheels' command (observe_motion): left and right swap too
             motion = L["motion"].start
             index[[motion + LEFT, motion + RIGHT]] = motion + RIGHT, motion + LEFT
         return index, sign, actions
