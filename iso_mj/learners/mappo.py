@@ -23,6 +23,10 @@ symmetry, ``EnvSpec.mirror``): the actor, MLP or GRU, is wrapped in ``MirrorSymm
 logits are the mean of the net's on o and, with left and right swapped back, on the mirror
 image of o; so pi(mirror(a) | mirror(o)) = pi(a | o) holds exactly, from the first update on.
 
+Input normalisation (``obs_norm``): a ``RunningNorm`` in front of each net standardises
+every input column by its running mean and variance over the rollouts so far; it is updated
+at the end of ``update``, so acting and training on one rollout see the same statistics.
+
 Rollout.  ``observe`` fills a buffer of T = ``rollout_length`` steps x B worlds x N
 slots; ``update`` does nothing ({}) until it is full, then runs PPO on it and empties it.
 The behaviour log-probabilities and values are recomputed at the start of ``update``
@@ -75,7 +79,9 @@ from iso_mj.learners.base import (
     Transition,
     register,
 )
-from iso_mj.models.nets import Activation, GRUPolicy, MirrorSymmetric, ValueNorm, forward_fast, ortho_mlp
+from iso_mj.models.nets import (
+    Activation, GRUPolicy, MirrorSymmetric, ValueNorm, forward_fast, input_norm_of, ortho_mlp, with_input_norm,
+)
 
 __all__ = ["MAPPO", "MAPPOConfig", "RolloutBuffer", "gae", "same_world"]
 
@@ -123,6 +129,11 @@ class MAPPOConfig(LearnerConfig):
         "net's on the observation and, left and right swapped back, on its mirror image, so the policy turns "
         "right where it would turn left in the mirrored world. Collection policies trained without it turned "
         "one way on 71-99 % of their turning steps. MLP and GRU actors; Discrete actions."))
+    obs_norm: bool = Field(False, description=(
+        "Normalise each column of the actor's and the value's inputs by its running mean and variance over "
+        "the rollouts so far (models.nets.RunningNorm; SB3's VecNormalize, Andrychowicz et al. 2021), "
+        "clipped at 5 standard deviations. The statistics update after each PPO update, so a rollout is "
+        "acted on and trained on under the same ones; they are saved in the checkpoint."))
     chunk_length: int = Field(16, ge=1, description=(
         "Steps per training chunk of the recurrent actor (MAPPO code: data_chunk_length 10); must divide "
         "rollout_length."))
@@ -260,6 +271,9 @@ class MAPPO(Learner):
             else:
                 self.actor = ortho_mlp(self._actor_dim(), cfg.actor_hidden, A, cfg.activation, out_gain=0.01)
             self.critic = ortho_mlp(self._critic_dim(), cfg.critic_hidden, 1, cfg.activation, out_gain=1.0)
+        if cfg.obs_norm:  # inside the mirror wrapper: each stream is normalised as it enters the net
+            self.actor = with_input_norm(self.actor, self._actor_dim())
+            self.critic = with_input_norm(self.critic, self._critic_dim())
         if cfg.mirror_symmetric:
             self.actor = self._mirrored(self.actor)
         self._carry_size = self.actor.hidden if cfg.recurrent else 0  # a mirrored GRU carries two states
@@ -571,6 +585,9 @@ class MAPPO(Learner):
             out["train/agent_steps"] = float(M)
             if self.log_std is not None:
                 out["actor/std"] = float(self.log_std.exp().mean())
+        if cfg.obs_norm:  # after the epochs: this rollout was acted on and trained on under the old statistics
+            input_norm_of(self.actor).update(xa)
+            input_norm_of(self.critic).update(xc)
         self._after_ppo(t, torch.as_tensor(ret), out)
         return out
 

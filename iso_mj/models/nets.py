@@ -14,6 +14,12 @@ off-policy learners' ``AgentRNN`` uses it too).
 construction, for a world that declares a left-right symmetry (``EnvSpec.mirror``): the
 outputs are the mean of the net's on the observation and, mapped back, on its mirror image.
 
+``RunningNorm``: per-column running mean and variance of a net's inputs (the observation
+normalisation of SB3's ``VecNormalize`` and of Andrychowicz et al. 2021, "What matters in
+on-policy RL", who found it helps on most tasks); ``with_input_norm`` puts one in front of an
+``ortho_mlp`` or a ``GRUPolicy``. The learner updates it between rollouts, never while acting,
+so a rollout is acted on and trained on under the same statistics.
+
 ``ValueNorm``: running mean and variance of the value targets with bias correction
 (an exponential average debiased as Adam debiases its moments), the "ValueNorm" of the
 MAPPO paper (Yu et al. 2022, section 4.1).  The value net learns normalised targets;
@@ -29,7 +35,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-__all__ = ["GRUPolicy", "MirrorSymmetric", "ValueNorm", "forward_fast", "gru_unroll", "ortho_mlp"]
+__all__ = ["GRUPolicy", "MirrorSymmetric", "RunningNorm", "ValueNorm", "forward_fast", "gru_unroll", "input_norm_of",
+           "ortho_mlp", "with_input_norm"]
 
 Activation = Literal["tanh", "relu"]
 
@@ -68,8 +75,77 @@ def forward_fast(net: nn.Module, x: Tensor) -> Tensor:
     if not isinstance(net, nn.Sequential):
         return net(x)
     for layer in net:
-        x = F.linear(x, layer.weight, layer.bias) if isinstance(layer, nn.Linear) else _FUNCTIONAL[type(layer)](x)
+        if isinstance(layer, nn.Linear):
+            x = F.linear(x, layer.weight, layer.bias)
+        elif isinstance(layer, RunningNorm):
+            x = layer(x)
+        else:
+            x = _FUNCTIONAL[type(layer)](x)
     return x
+
+
+class RunningNorm(nn.Module):
+    """x -> clamp((x - mean) / sqrt(var + eps), -clip, clip) per column, with the mean and
+    variance of every row passed to ``update`` so far (Chan et al.'s parallel merge, in float64;
+    buffers, so they are saved with the module). The identity before the first update. A
+    column that has been constant (an empty slot) has var 0: a value off it later is clipped."""
+
+    def __init__(self, dim: int, clip: float = 5.0, eps: float = 1e-8):
+        super().__init__()
+        self.clip, self.eps = clip, eps
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("mean", torch.zeros(dim, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(dim, dtype=torch.float64))
+        self._refresh()
+
+    def _refresh(self) -> None:
+        # the float32 shift and scale forward uses, computed once per update, not per call
+        self._shift = self.mean.float()
+        self._scale = (self.var + self.eps).rsqrt().float()
+
+    def _load_from_state_dict(self, *args, **kwargs) -> None:
+        super()._load_from_state_dict(*args, **kwargs)
+        self._refresh()
+
+    def forward(self, x: Tensor) -> Tensor:
+        if float(self.count) == 0.0:
+            return x
+        return ((x - self._shift) * self._scale).clamp(-self.clip, self.clip)
+
+    @torch.no_grad()
+    def update(self, x: Tensor) -> None:
+        """Merge the rows of x (M, dim) into the statistics."""
+        x = x.detach().double().reshape(-1, self.mean.shape[0])
+        m = x.shape[0]
+        if m == 0:
+            return
+        mean, var = x.mean(0), x.var(0, unbiased=False)
+        n = self.count
+        total = n + m
+        delta = mean - self.mean
+        self.var.copy_((self.var * n + var * m + delta**2 * n * m / total) / total)
+        self.mean.add_(delta * m / total)
+        self.count.fill_(total)
+        self._refresh()
+
+
+def with_input_norm(net: nn.Module, dim: int) -> nn.Module:
+    """``net`` (an ``ortho_mlp`` or a ``GRUPolicy``) reading its input through a ``RunningNorm``
+    of ``dim`` columns: first in the Sequential, or first in the GRU actor's trunk."""
+    if isinstance(net, GRUPolicy):
+        net.trunk = nn.Sequential(RunningNorm(dim), *net.trunk)
+        return net
+    if isinstance(net, nn.Sequential):
+        return nn.Sequential(RunningNorm(dim), *net)
+    raise TypeError(f"with_input_norm takes an ortho_mlp or a GRUPolicy, not {type(net).__name__}")
+
+
+def input_norm_of(net: nn.Module) -> RunningNorm:
+    """The ``RunningNorm`` that ``with_input_norm`` put into ``net`` (inside any wrapper)."""
+    for module in net.modules():
+        if isinstance(module, RunningNorm):
+            return module
+    raise ValueError(f"{type(net).__name__} has no RunningNorm")
 
 
 def gru_unroll(cell: nn.GRUCell, e: Tensor, h0: Tensor, first: Tensor) -> Tensor:
