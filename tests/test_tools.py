@@ -78,7 +78,10 @@ def test_collection_behaviour_reports_the_heuristics_pace_and_its_two_way_steeri
     assert behaviour.main() == 0
     out = capsys.readouterr().out
     assert "heuristic, 1 episodes: TSR 1.00, 4.0 of 4 resources delivered" in out
-    pace = out.splitlines()[-1]
+    pace = out.splitlines()[-2]
     assert pace.startswith("pace: ") and "(median of 4)" in pace  # four grips, each delivered
     left = float(pace.split("turn left on ")[1].split()[0])
     assert 0.2 < left < 0.8  # the script steers both ways
+    carry = out.splitlines()[-1]
+    away = carry.split("facing away ")[1]  # the script tows tail first: facing away, driving backward
+    assert float(away.split()[0]) > 0.8 and float(away.split("backward ")[1].split(",")[0]) > 0.6

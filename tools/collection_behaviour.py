@@ -20,7 +20,12 @@ reports, for the steps from ``--late`` on (after the opening rush):
 * pace, over the whole episode: how long a robot goes from holding nothing to a grip, how
   long a hold lasts to its delivery, how far a held resource gets towards the depot a step,
   and the turn balance (the share of the steps with the wheels turning that turn left: a
-  policy that steers one way only must turn 330 degrees for a 30 degree correction).
+  policy that steers one way only must turn 330 degrees for a 30 degree correction);
+* carrying by facing: each holder's heading against its resource's way to the depot
+  (towards it, away from it, sideways), with the wheels' command mix and the resource's
+  progress in each, and how often a held resource moves away from the depot. A hitched
+  robot turns freely under its hitch, so towing works driving either way; what matters is
+  that the robot drives forward when it faces the depot and backward when it faces away.
 
 ``--heuristic`` plays the scripted policy on the same world and episodes instead, for a
 side-by-side reference.
@@ -75,6 +80,9 @@ def main() -> int:
     successes = delivered = delivered_heavy = 0
     to_grip, to_delivery, progress = [], [], []  # pace: steps free before a grip, steps held before a delivery
     turns = np.zeros(2)  # left, right: turning steps of every robot
+    FACINGS = ("facing the depot", "facing away", "sideways")
+    carry_mix = np.zeros((3, len(ACTIONS)))  # facing x wheel command of the holders
+    carry_progress = [[], [], []]
     for ep in range(args.episodes):
         obs, _ = env.reset(seed=args.seed + ep)
         new_episode = True
@@ -112,12 +120,19 @@ def main() -> int:
                 heavy_alone += int((holding & env.heavy[held] & (holders[held] == 1)).sum())
                 heavy_pair += int((holding & env.heavy[held] & (holders[held] == 2)).sum())
             was_delivered, depot_gap = env.delivered.copy(), np.linalg.norm(env.resource_positions - env.depot, axis=1)
+            way = env.depot - env.resource_positions[held]  # each holder's resource's way home
+            facing = np.einsum("ij,ij->i", env.cos_sin, way) / np.maximum(np.linalg.norm(way, axis=1), 1e-9)
+            facing = np.where(facing > 0.5, 0, np.where(facing < -0.5, 1, 2))  # towards, away, sideways
             obs, _, _, _, _ = env.step(acts)
             motion = env.motion_commands  # the wheels' command this step (grip and release keep the last one)
             turns += ((motion == LEFT) & live).sum(), ((motion == RIGHT) & live).sum()
             gap_now = np.linalg.norm(env.resource_positions - env.depot, axis=1)
             delivered_now = ~was_delivered & env.delivered
-            progress += (depot_gap - gap_now)[grip[holding & ~delivered_now[held]]].tolist()
+            carrying = holding & ~delivered_now[held]
+            progress += (depot_gap - gap_now)[grip[carrying]].tolist()
+            np.add.at(carry_mix, (facing[carrying], motion[carrying]), 1)
+            for i in np.flatnonzero(carrying):
+                carry_progress[facing[i]].append(depot_gap[grip[i]] - gap_now[grip[i]])
             to_grip += free_for[free & (env.grip >= 0)].tolist()
             to_delivery += (held_for + 1)[holding & delivered_now[held]].tolist()
             free_for = np.where(env.grip < 0, np.where(free, free_for + 1, 0), 0)
@@ -160,6 +175,13 @@ def main() -> int:
           f"{median(to_delivery)} from a grip to its delivery (median of {len(to_delivery)}); a held resource "
           f"gets {np.mean(progress) if progress else float('nan'):.3f} m closer to the depot a step; "
           f"the wheels turn left on {share(int(turns[0]), int(turns.sum()))} of the turning steps")
+    carried = int(carry_mix.sum())
+    backwards = sum(1 for part in carry_progress for x in part if x < -0.005)
+    parts = [f"{name} {share(int(carry_mix[k].sum()), carried)} (wheels: {mix(carry_mix[k])}; "
+             f"{np.mean(carry_progress[k]) if carry_progress[k] else float('nan'):+.3f} m a step)"
+             for k, name in enumerate(FACINGS)]
+    print(f"carrying by facing ({carried} robot-steps): " + ", ".join(parts)
+          + f"; the resource moves away from the depot on {share(backwards, carried)} of them")
     return 0
 
 

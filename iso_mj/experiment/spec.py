@@ -12,7 +12,7 @@ import gymnasium
 import numpy as np
 
 from iso_mj.config import ConfigError
-from iso_mj.learners.base import EnvSpec, Mirror
+from iso_mj.learners.base import Availability, EnvSpec, Mirror
 from iso_mj.rollout import Layout
 
 __all__ = ["env_spec"]
@@ -32,7 +32,7 @@ def env_spec(env: Any, layout: Layout | None = None) -> EnvSpec:
         raise ConfigError(f"unsupported action space {act}: the runner handles Discrete and Box")
     layout = layout or Layout.of(env)
     return EnvSpec(len(agents), layout.obs_dim, layout.state_dim, act, len(layout.intents), layout.intents,
-                   _mirror(env, layout.obs_dim, act))
+                   _mirror(env, layout.obs_dim, act), _availability(env, layout.obs_dim, act))
 
 
 def _mirror(env: Any, obs_dim: int, act: gymnasium.Space) -> Mirror | None:
@@ -47,3 +47,17 @@ def _mirror(env: Any, obs_dim: int, act: gymnasium.Space) -> Mirror | None:
     if len(obs_index) != obs_dim or len(action_index) != int(act.n):
         return None
     return Mirror(obs_index, obs_sign, action_index)
+
+
+def _availability(env: Any, obs_dim: int, act: gymnasium.Space) -> Availability | None:
+    """The actions the world declares no-ops unless an observation flag is set
+    (``action_availability()``: actions, observation columns), if it declares them and they
+    fit its spaces; None otherwise (a wrapper that changes the sizes hides them)."""
+    declared = getattr(env, "action_availability", None)
+    maps = declared() if callable(declared) else None
+    if maps is None or not isinstance(act, gymnasium.spaces.Discrete):
+        return None
+    actions, columns = (tuple(int(v) for v in np.asarray(m).tolist()) for m in maps)
+    if any(not 0 <= a < int(act.n) for a in actions) or any(not 0 <= c < obs_dim for c in columns):
+        return None
+    return Availability(actions, columns)

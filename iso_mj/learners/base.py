@@ -77,6 +77,22 @@ class Mirror:
 
 
 @dataclass(frozen=True)
+class Availability:
+    """Actions that a world declares no-ops unless an observation flag is set: action
+    ``actions[k]`` does something only when the robot's observation column ``columns[k]`` is
+    1 (0 otherwise). A policy may mask them (MAPPO's ``mask_unavailable``), as the MAPPO
+    code's ``available_actions``, here read from the observation itself."""
+
+    actions: tuple[int, ...]
+    columns: tuple[int, ...]
+
+    def __post_init__(self):
+        if len(self.actions) != len(self.columns) or len(set(self.actions)) != len(self.actions):
+            raise ValueError(f"an Availability needs distinct actions, one observation column each; got actions "
+                             f"{self.actions}, columns {self.columns}")
+
+
+@dataclass(frozen=True)
 class EnvSpec:
     """What a learner may know about the env: sizes and spaces (and its mirror symmetry, if it
     declares one), nothing else."""
@@ -88,6 +104,7 @@ class EnvSpec:
     n_intents: int = 0  # size of env.intents; 0 = the env gives no intention labels
     intents: tuple[str, ...] = ()
     mirror: Mirror | None = None
+    availability: Availability | None = None
 
     @property
     def discrete(self) -> bool:
@@ -110,6 +127,7 @@ class EnvSpec:
         d["action_space"] = space
         d["intents"] = list(self.intents)
         d["mirror"] = None if self.mirror is None else {k: list(v) for k, v in asdict(self.mirror).items()}
+        d["availability"] = None if self.availability is None else {k: list(v) for k, v in asdict(self.availability).items()}
         return d
 
     @classmethod
@@ -120,9 +138,11 @@ class EnvSpec:
         else:
             space = gymnasium.spaces.Box(np.array(sp["low"], np.float32), np.array(sp["high"], np.float32),
                                          tuple(sp["shape"]), np.float32)
-        mirror = d.get("mirror")  # checkpoints before 2026-12-23 have none
+        # checkpoints before 2026-12-23 have no mirror, before 2026-12-24 no availability
+        mirror, available = d.get("mirror"), d.get("availability")
         return cls(d["n_agents"], d["obs_dim"], d["state_dim"], space, d.get("n_intents", 0),
-                   tuple(d.get("intents", ())), Mirror(**{k: tuple(v) for k, v in mirror.items()}) if mirror else None)
+                   tuple(d.get("intents", ())), Mirror(**{k: tuple(v) for k, v in mirror.items()}) if mirror else None,
+                   Availability(**{k: tuple(v) for k, v in available.items()}) if available else None)
 
 
 class Transition(NamedTuple):
@@ -158,15 +178,21 @@ class LearnerConfig(_Strict):
     """Base of every learner config (strict: unknown keys are errors naming the field).
 
     ``added_fields``: fields added after checkpoints of this learner were first written,
-    each with the value that rebuilds those older checkpoints (which lack the key)."""
+    each with the value that rebuilds those older checkpoints (which lack the key).
+    ``dropped_fields``: fields older checkpoints may hold that the config no longer has, each
+    with the only value it could take there (any other value is still refused)."""
 
     added_fields: ClassVar[dict[str, Any]] = {}
+    dropped_fields: ClassVar[dict[str, Any]] = {}
 
 
 def checkpoint_config(name: str, values: dict[str, Any]) -> dict[str, Any]:
     """A learner config read from a checkpoint, with the pre-field values of `added_fields`
-    where the checkpoint predates them (a new default must not reshape an old network)."""
-    return {**_entry(name).config_cls.added_fields, **values}
+    where the checkpoint predates them (a new default must not reshape an old network), and
+    without `dropped_fields` that hold the value they had to."""
+    cls = _entry(name).config_cls
+    kept = {k: v for k, v in values.items() if k not in cls.dropped_fields or v != cls.dropped_fields[k]}
+    return {**cls.added_fields, **kept}
 
 
 class Learner:

@@ -23,6 +23,10 @@ symmetry, ``EnvSpec.mirror``): the actor, MLP or GRU, is wrapped in ``MirrorSymm
 logits are the mean of the net's on o and, with left and right swapped back, on the mirror
 image of o; so pi(mirror(a) | mirror(o)) = pi(a | o) holds exactly, from the first update on.
 
+Masked no-ops (``mask_unavailable``, for a world that declares them, ``EnvSpec.availability``):
+the actor, outermost, gives the actions that would do nothing where their observation flag is
+0 a logit of -1e9, so they are never picked, acting or training.
+
 Input normalisation (``obs_norm``): a ``RunningNorm`` in front of each net standardises
 every input column by its running mean and variance over the rollouts so far; it is updated
 at the end of ``update``, so acting and training on one rollout see the same statistics.
@@ -80,7 +84,7 @@ from iso_mj.learners.base import (
     register,
 )
 from iso_mj.models.nets import (
-    Activation, GRUPolicy, MirrorSymmetric, ValueNorm, forward_fast, input_norm_of, ortho_mlp, with_input_norm,
+    Activation, AvailableActions, GRUPolicy, MirrorSymmetric, ValueNorm, forward_fast, input_norm_of, ortho_mlp, with_input_norm,
 )
 
 __all__ = ["MAPPO", "MAPPOConfig", "RolloutBuffer", "gae", "same_world"]
@@ -129,6 +133,12 @@ class MAPPOConfig(LearnerConfig):
         "net's on the observation and, left and right swapped back, on its mirror image, so the policy turns "
         "right where it would turn left in the mirrored world. Collection policies trained without it turned "
         "one way on 71-99 % of their turning steps. MLP and GRU actors; Discrete actions."))
+    mask_unavailable: bool = Field(False, description=(
+        "Put no probability on the actions the world declares no-ops where an observation flag is 0 "
+        "(EnvSpec.availability; collection: grip unless it would take hold, release unless holding): the MAPPO "
+        "code's available_actions, read from the observation. Without it a no-op grip duplicates the wheels' "
+        "last command, and a greedy policy that splits its mass between two ways out picks the duplicate and "
+        "stays. Discrete actions."))
     obs_norm: bool = Field(False, description=(
         "Normalise each column of the actor's and the value's inputs by its running mean and variance over "
         "the rollouts so far (models.nets.RunningNorm; SB3's VecNormalize, Andrychowicz et al. 2021), "
@@ -276,6 +286,8 @@ class MAPPO(Learner):
             self.critic = with_input_norm(self.critic, self._critic_dim())
         if cfg.mirror_symmetric:
             self.actor = self._mirrored(self.actor)
+        if cfg.mask_unavailable:  # outermost: the mirror leaves the flags and grip / release where they are
+            self.actor = self._masking(self.actor)
         self._carry_size = self.actor.hidden if cfg.recurrent else 0  # a mirrored GRU carries two states
         self.log_std = nn.Parameter(torch.full((A,), float(cfg.log_std_init))) if not spec.discrete else None
         actor_params = list(self.actor.parameters()) + ([self.log_std] if self.log_std is not None else [])
@@ -309,6 +321,15 @@ class MAPPO(Learner):
         in_index = list(mirror.obs_index) + list(range(d, d + ids))
         in_sign = list(mirror.obs_sign) + [1.0] * ids
         return MirrorSymmetric(actor, torch.tensor(in_index), torch.tensor(in_sign), torch.tensor(mirror.action_index))
+
+    def _masking(self, actor: nn.Module) -> AvailableActions:
+        """``actor`` with the world's no-op actions masked; ConfigError where the world declares none."""
+        available = self.spec.availability
+        if available is None or not self.spec.discrete:
+            raise ConfigError(
+                "mask_unavailable needs a world with Discrete actions that declares which actions are no-ops "
+                "(action_availability(): collection); this env declares none")
+        return AvailableActions(actor, torch.tensor(available.actions), torch.tensor(available.columns))
 
     # ------------------------------------------------------------------ inputs
 

@@ -64,16 +64,24 @@ class _PPOSettings(LearnerConfig):
     activation: ClassVar[str] = "tanh"
     agent_id: ClassVar[bool] = False
     recurrent: ClassVar[bool] = False  # MAT's decoder reads the team's actions, not a history
+    # MAPPO's wrappers of its own actor and value, which MAT's transformer replaces
+    mirror_symmetric: ClassVar[bool] = False
+    mask_unavailable: ClassVar[bool] = False
+    obs_norm: ClassVar[bool] = False
 
 
 # MAPPO's PPO settings (descriptions and bounds as there), without its network fields
 _PPO = create_model("_PPO", __base__=_PPOSettings, **{
     k: (f.annotation, f) for k, f in MAPPOConfig.model_fields.items()
-    if k not in ("actor_hidden", "critic_hidden", "activation", "agent_id", "recurrent", "rnn_hidden", "chunk_length")})
+    if k not in ("actor_hidden", "critic_hidden", "activation", "agent_id", "recurrent", "rnn_hidden", "chunk_length",
+                 "mirror_symmetric", "mask_unavailable", "obs_norm")})
 
 
 class MATConfig(_PPO):
     """MAT hyperparameters: Table 6 (d_model 128, 4 heads, 2 layers), the rest the MAT code's defaults."""
+
+    # MAT configs of 2026-12-23 carried MAPPO's mirror_symmetric, which did nothing for MAT's nets
+    dropped_fields: ClassVar[dict] = {"mirror_symmetric": False}
 
     d_model: int = Field(128, ge=1, description="Transformer width (Table 6: 128).")
     heads: int = Field(4, ge=1, description="Attention heads (Table 6: 4).")

@@ -14,6 +14,11 @@ off-policy learners' ``AgentRNN`` uses it too).
 construction, for a world that declares a left-right symmetry (``EnvSpec.mirror``): the
 outputs are the mean of the net's on the observation and, mapped back, on its mirror image.
 
+``AvailableActions``: an actor whose logits put no probability on the actions a world
+declares no-ops where an observation flag is 0 (``EnvSpec.availability``): the MAPPO code's
+``available_actions`` masking (Huang and Ontanon 2022 on why masking beats learning to avoid
+them), read from the input.
+
 ``RunningNorm``: per-column running mean and variance of a net's inputs (the observation
 normalisation of SB3's ``VecNormalize`` and of Andrychowicz et al. 2021, "What matters in
 on-policy RL", who found it helps on most tasks); ``with_input_norm`` puts one in front of an
@@ -35,7 +40,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-__all__ = ["GRUPolicy", "MirrorSymmetric", "RunningNorm", "ValueNorm", "forward_fast", "gru_unroll", "input_norm_of",
+__all__ = ["AvailableActions", "GRUPolicy", "MirrorSymmetric", "RunningNorm", "ValueNorm", "forward_fast", "gru_unroll", "input_norm_of",
            "ortho_mlp", "with_input_norm"]
 
 Activation = Literal["tanh", "relu"]
@@ -239,6 +244,38 @@ class MirrorSymmetric(nn.Module):
         y = self.net.unroll(torch.cat([x, self.mirror(x)], 1), torch.cat([h0[..., :H], h0[..., H:]], 0),
                             torch.cat([first, first], 1))
         return self._merge(y[:, :M], y[:, M:])
+
+
+class AvailableActions(nn.Module):
+    """out(x) = f(x) with logit ``actions[k]`` set to -1e9 (probability 0) where the input
+    column ``columns[k]`` is below 0.5: a Discrete policy that never picks an action its world
+    declares a no-op there. The mask reads x itself, so acting and training mask alike. Wraps
+    an ``ortho_mlp``, a ``GRUPolicy`` or a ``MirrorSymmetric`` (``forward``, ``step``, ``unroll``;
+    the carry is the wrapped net's)."""
+
+    MASKED = -1e9  # not -inf: exp gives exactly 0 and entropy's p log p stays 0, never NaN
+
+    def __init__(self, net: nn.Module, actions: Tensor, columns: Tensor):
+        super().__init__()
+        self.net = net
+        self.register_buffer("actions", torch.as_tensor(actions, dtype=torch.long))
+        self.register_buffer("columns", torch.as_tensor(columns, dtype=torch.long))
+        self.hidden = getattr(net, "hidden", 0)
+
+    def _masked(self, x: Tensor, out: Tensor) -> Tensor:
+        off = x[..., self.columns] < 0.5  # (..., k): the action is a no-op here
+        masked = out[..., self.actions].masked_fill(off, self.MASKED)
+        return out.index_copy(-1, self.actions, masked)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self._masked(x, forward_fast(self.net, x))
+
+    def step(self, x: Tensor, h: Tensor) -> tuple[Tensor, Tensor]:
+        out, h = self.net.step(x, h)
+        return self._masked(x, out), h
+
+    def unroll(self, x: Tensor, h0: Tensor, first: Tensor) -> Tensor:
+        return self._masked(x, self.net.unroll(x, h0, first))
 
 
 class ValueNorm(nn.Module):

@@ -21,6 +21,7 @@
 | Infos | per robot: `position`, `velocity` (2,), `heading` (yaw, rad), `grip` (index of the gripped resource, -1 for none), `nearest_distance` (to the nearest other robot, inf when alone), `reward/<term>` (this step's reward by term, one flat number each, so TorchRL's wrapper can stack infos: `reward/step`, `reward/delivery`, `reward/coop`, `reward/contact`, `reward/approach`, `reward/carry`; they sum to the reward; `env.reward_terms` has the team's sums of the last step); shared arrays: `resource_positions` (R, 2), `delivered` (R,), `heavy` (R,), `depot` (2,). `env.episode_stats` has `return_<term>` (the team's return of each term) beside `return`, `delivered` and `coop_steps` (robot-steps paid by coop) |
 | Presets | a difficulty ladder from the config (`n_resources`, `n_heavy`, `arena_size`, `max_steps`): `scenarios/collection-easy.yaml` (4 light resources, 10 m arena, 400 steps), the default `scenarios/collection.yaml`, `scenarios/collection-hard.yaml` (12 resources, 5 heavy, 18 m, 800 steps); a preset lists only what it changes from the default; `make_env("collection-easy", ...)`, `iso-mj env collection-easy`, `--scenario collection-easy` |
 | Mirror | `mirror_map()`: the arena, the depot (on the x axis, as by default) and the robots are their own mirror image across the x axis, so reflecting the world negates the y of every (x, y) pair in the observation (world and robot frame), the heading's sin and the yaw rate, and swaps the left and right actions (and, with `observe_motion`, their motion columns). MAPPO's `mirror_symmetric` builds from it an actor that acts on a mirrored observation as the mirror image of how it acts on the original |
+| Available actions | `action_availability()`: GRIP is a no-op unless the robot holds nothing and its pad touches a resource that takes a hand (observation flag "grip would take hold"), RELEASE unless it holds one (flag "holding"); both then keep the wheels' last command, so either duplicates that command. The world pairs each with its flag column so that a learner can mask them (MAPPO's `mask_unavailable`, the MAPPO code's `available_actions`). Under `hands_limit`, two robots gripping the last hand of one resource in the same step both see the flag; the first (in index order) takes it |
 | Intents | Collect, Transport, Cooperate, Explore; with `intent_labels`, `infos[agent]["intent"]` is the online rule label (`iso_mj.intent.rules.CollectionLabeller`, an index into `env.intents`) |
 
 Bump the version when rewards, observations or dynamics change: results depend on it.
@@ -137,6 +138,13 @@ class CollectionEnv(NamedRewards, MujocoParallelEnv[CollectionConfig]):
             motion = L["motion"].start
             index[[motion + LEFT, motion + RIGHT]] = motion + RIGHT, motion + LEFT
         return index, sign, actions
+
+    def action_availability(self) -> tuple[np.ndarray, np.ndarray]:
+        """(actions, observation columns): each action is a no-op unless its column is 1 (see
+        Available actions in the spec table): GRIP needs the flag "grip would take hold now",
+        RELEASE the flag "holding"."""
+        flags = self._layout["flags"].start  # holding, held is heavy, holding heavy alone, grip would take hold
+        return np.array([GRIP, RELEASE]), np.array([flags + 3, flags])
 
     def _make_observation_space(self) -> gymnasium.spaces.Box:
         return gymnasium.spaces.Box(-OBS_CLIP, OBS_CLIP, (self._layout.dim,), dtype=np.float32)
