@@ -21,7 +21,7 @@ reports, for the steps from ``--late`` on (after the opening rush):
   long a hold lasts to its delivery, how far a held resource gets towards the depot a step,
   and the turn balance (the share of the steps with the wheels turning that turn left: a
   policy that steers one way only must turn 330 degrees for a 30 degree correction);
-* carrying by facing: each holder's heading against its resource's way to the depot
+* carrying by facing, over the whole episode too: each holder's heading against its resource's way to the depot
   (towards it, away from it, sideways), with the wheels' command mix and the resource's
   progress in each, and how often a held resource moves away from the depot. A hitched
   robot turns freely under its hitch, so towing works driving either way; what matters is
