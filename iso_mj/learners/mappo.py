@@ -84,7 +84,8 @@ from iso_mj.learners.base import (
     register,
 )
 from iso_mj.models.nets import (
-    Activation, AvailableActions, GRUPolicy, MirrorSymmetric, ValueNorm, forward_fast, input_norm_of, ortho_mlp, with_input_norm,
+    Activation, AvailableActions, GRUPolicy, MirrorSymmetric, ValueNorm, forward_fast, input_norm_of, ortho_mlp,
+    with_input_norm,
 )
 
 __all__ = ["MAPPO", "MAPPOConfig", "RolloutBuffer", "gae", "same_world"]
@@ -136,9 +137,9 @@ class MAPPOConfig(LearnerConfig):
     mask_unavailable: bool = Field(False, description=(
         "Put no probability on the actions the world declares no-ops where an observation flag is 0 "
         "(EnvSpec.availability; collection: grip unless it would take hold, release unless holding): the MAPPO "
-        "code's available_actions, read from the observation. Without it a no-op grip duplicates the wheels' "
-        "last command, and a greedy policy that splits its mass between two ways out picks the duplicate and "
-        "stays. Discrete actions."))
+        "code's available_actions, read from the observation. Without it a no-op grip repeats the wheels' last "
+        "command, so two actions do one thing (trained collection holders put 0.23-0.81 of their probability "
+        "on the grip). Discrete actions."))
     obs_norm: bool = Field(False, description=(
         "Normalise each column of the actor's and the value's inputs by its running mean and variance over "
         "the rollouts so far (models.nets.RunningNorm; SB3's VecNormalize, Andrychowicz et al. 2021), "

@@ -40,8 +40,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-__all__ = ["AvailableActions", "GRUPolicy", "MirrorSymmetric", "RunningNorm", "ValueNorm", "forward_fast", "gru_unroll", "input_norm_of",
-           "ortho_mlp", "with_input_norm"]
+__all__ = ["AvailableActions", "GRUPolicy", "MirrorSymmetric", "RunningNorm", "ValueNorm", "forward_fast", "gru_unroll",
+           "input_norm_of", "ortho_mlp", "with_input_norm"]
 
 Activation = Literal["tanh", "relu"]
 
