@@ -78,9 +78,25 @@ def test_the_masked_actor_never_picks_a_no_op_and_trains_on_the_policy_that_acte
                                        next_state=state, next_masks=masks, terminated=np.zeros((B, N), bool),
                                        truncated=np.zeros(B, bool), labels=np.full((B, N), -1), carry=carry))
             carry = out.carry
+        seen = {}
+
+        def spy(xa):  # the policy PPO trains from, on the rollout's agent-steps (flat rows)
+            with torch.no_grad():
+                if recurrent:
+                    t = {k: torch.as_tensor(v) for k, v in learner.buffer.data.items()}
+                    dist, rows = learner._chunk_policy(learner._chunks(t, learner._actor_features(t),
+                                                                       t["masks"].reshape(-1), learner.buffer.data))
+                    seen["probs"] = torch.empty_like(dist.probs).index_copy(0, rows, dist.probs)
+                else:
+                    seen["probs"] = learner._dist(xa).probs
+            seen["x"] = xa
+
+        learner._before_epochs = spy
         metrics = learner.update()
         assert np.isfinite(metrics["losses/actor"]) and np.isfinite(metrics["actor/entropy"])
-        assert metrics["actor/approx_kl"] < 0.05  # the masked logits at training are the ones that acted
+        for k, a in enumerate(available.actions):  # training masks as acting did
+            off = seen["x"][:, available.columns[k]] < 0.5
+            assert off.any() and (seen["probs"][off, a] == 0).all() and (seen["probs"][~off, a] > 0).all()
 
 
 def test_masking_with_the_mirror_keeps_the_policy_mirror_symmetric():
