@@ -33,6 +33,7 @@ from iso_mj.config import ConfigError, _Strict, validate
 
 __all__ = [
     "ActOutput",
+    "Availability",
     "EnvSpec",
     "Mirror",
     "Learner",
@@ -138,7 +139,7 @@ class EnvSpec:
         else:
             space = gymnasium.spaces.Box(np.array(sp["low"], np.float32), np.array(sp["high"], np.float32),
                                          tuple(sp["shape"]), np.float32)
-        # checkpoints before 2026-12-23 have no mirror, before 2026-12-24 no availability
+        # older checkpoints lack either: the mirror came on 2026-12-23, the availability later that day
         mirror, available = d.get("mirror"), d.get("availability")
         return cls(d["n_agents"], d["obs_dim"], d["state_dim"], space, d.get("n_intents", 0),
                    tuple(d.get("intents", ())), Mirror(**{k: tuple(v) for k, v in mirror.items()}) if mirror else None,
