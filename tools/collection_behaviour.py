@@ -21,11 +21,11 @@ reports, for the steps from ``--late`` on (after the opening rush):
   long a hold lasts to its delivery, how far a held resource gets towards the depot a step,
   and the turn balance (the share of the steps with the wheels turning that turn left: a
   policy that steers one way only must turn 330 degrees for a 30 degree correction);
-* carrying by facing, over the whole episode too: each holder's heading against its resource's way to the depot
-  (towards it, away from it, sideways), with the wheels' command mix and the resource's
-  progress in each, and how often a held resource moves away from the depot. A hitched
-  robot turns freely under its hitch, so towing works driving either way; what matters is
-  that the robot drives forward when it faces the depot and backward when it faces away.
+* carrying by facing, over the whole episode too: each holder's heading against its
+  resource's way to the depot (towards it, away from it, sideways), with the wheels' command
+  mix and the resource's progress in each, and how often a held resource moves away from the
+  depot. A hitched robot turns freely under its hitch, so towing works driving either way;
+  what matters is that it drives forward when it faces the depot and backward when it faces away.
 
 ``--heuristic`` plays the scripted policy on the same world and episodes instead, for a
 side-by-side reference.
@@ -79,10 +79,10 @@ def main() -> int:
     over_held = heavy_alone = heavy_pair = grips = joins = 0
     successes = delivered = delivered_heavy = 0
     to_grip, to_delivery, progress = [], [], []  # pace: steps free before a grip, steps held before a delivery
+    progress_facing = []  # the holder's facing (an index into FACINGS) of each `progress` entry
     turns = np.zeros(2)  # left, right: turning steps of every robot
     FACINGS = ("facing the depot", "facing away", "sideways")
     carry_mix = np.zeros((3, len(ACTIONS)))  # facing x wheel command of the holders
-    carry_progress = [[], [], []]
     for ep in range(args.episodes):
         obs, _ = env.reset(seed=args.seed + ep)
         new_episode = True
@@ -130,9 +130,8 @@ def main() -> int:
             delivered_now = ~was_delivered & env.delivered
             carrying = holding & ~delivered_now[held]
             progress += (depot_gap - gap_now)[grip[carrying]].tolist()
+            progress_facing += facing[carrying].tolist()
             np.add.at(carry_mix, (facing[carrying], motion[carrying]), 1)
-            for i in np.flatnonzero(carrying):
-                carry_progress[facing[i]].append(depot_gap[grip[i]] - gap_now[grip[i]])
             to_grip += free_for[free & (env.grip >= 0)].tolist()
             to_delivery += (held_for + 1)[holding & delivered_now[held]].tolist()
             free_for = np.where(env.grip < 0, np.where(free, free_for + 1, 0), 0)
@@ -176,9 +175,10 @@ def main() -> int:
           f"gets {np.mean(progress) if progress else float('nan'):.3f} m closer to the depot a step; "
           f"the wheels turn left on {share(int(turns[0]), int(turns.sum()))} of the turning steps")
     carried = int(carry_mix.sum())
-    backwards = sum(1 for part in carry_progress for x in part if x < -0.005)
+    steps, faced = np.asarray(progress), np.asarray(progress_facing)
+    backwards = int((steps < -0.005).sum())
     parts = [f"{name} {share(int(carry_mix[k].sum()), carried)} (wheels: {mix(carry_mix[k])}; "
-             f"{np.mean(carry_progress[k]) if carry_progress[k] else float('nan'):+.3f} m a step)"
+             f"{steps[faced == k].mean() if (faced == k).any() else float('nan'):+.3f} m a step)"
              for k, name in enumerate(FACINGS)]
     print(f"carrying by facing ({carried} robot-steps): " + ", ".join(parts)
           + f"; the resource moves away from the depot on {share(backwards, carried)} of them")

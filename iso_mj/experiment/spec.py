@@ -39,9 +39,8 @@ def _mirror(env: Any, obs_dim: int, act: gymnasium.Space) -> Mirror | None:
     """The world's left-right symmetry (``mirror_map()``: obs index, obs sign, action index),
     if it declares one that fits its spaces; None otherwise (a wrapper that changes the
     observations' or actions' size hides it)."""
-    mirror_map = getattr(env, "mirror_map", None)
-    maps = mirror_map() if callable(mirror_map) else None
-    if maps is None or not isinstance(act, gymnasium.spaces.Discrete):
+    maps = _declared(env, "mirror_map", act)
+    if maps is None:
         return None
     obs_index, obs_sign, action_index = (tuple(np.asarray(m).tolist()) for m in maps)
     if len(obs_index) != obs_dim or len(action_index) != int(act.n):
@@ -53,11 +52,19 @@ def _availability(env: Any, obs_dim: int, act: gymnasium.Space) -> Availability 
     """The actions the world declares no-ops unless an observation flag is set
     (``action_availability()``: actions, observation columns), if it declares them and they
     fit its spaces; None otherwise (a wrapper that changes the sizes hides them)."""
-    declared = getattr(env, "action_availability", None)
-    maps = declared() if callable(declared) else None
-    if maps is None or not isinstance(act, gymnasium.spaces.Discrete):
+    maps = _declared(env, "action_availability", act)
+    if maps is None:
         return None
     actions, columns = (tuple(int(v) for v in np.asarray(m).tolist()) for m in maps)
     if any(not 0 <= a < int(act.n) for a in actions) or any(not 0 <= c < obs_dim for c in columns):
         return None
     return Availability(actions, columns)
+
+
+def _declared(env: Any, method: str, act: gymnasium.Space) -> Any:
+    """What the world's ``method()`` declares about its Discrete actions (index maps), or
+    None: the env has no such method, it declares nothing, or the actions are not Discrete."""
+    declare = getattr(env, method, None)
+    if not callable(declare) or not isinstance(act, gymnasium.spaces.Discrete):
+        return None
+    return declare()

@@ -104,7 +104,8 @@ class RunningNorm(nn.Module):
         self._refresh()
 
     def _refresh(self) -> None:
-        # the float32 shift and scale forward uses, computed once per update, not per call
+        # what forward uses, computed once per update, not per call
+        self._identity = float(self.count) == 0.0
         self._shift = self.mean.float()
         self._scale = (self.var + self.eps).rsqrt().float()
 
@@ -113,7 +114,7 @@ class RunningNorm(nn.Module):
         self._refresh()
 
     def forward(self, x: Tensor) -> Tensor:
-        if float(self.count) == 0.0:
+        if self._identity:
             return x
         return ((x - self._shift) * self._scale).clamp(-self.clip, self.clip)
 
