@@ -13,6 +13,7 @@ from iso_mj.experiment.runner import env_spec
 from iso_mj.learners.base import Availability, EnvSpec, Transition, learner_config, make_learner, checkpoint_config
 from iso_mj.worlds.collection.heuristic import collection_heuristic
 from iso_mj.worlds.collection.task import GRIP, RELEASE
+from ppo_helpers import record_training_start
 
 SMALL = dict(actor_hidden=[16], critic_hidden=[16], rollout_length=16, epochs=2, minibatches=2, rnn_hidden=8,
              chunk_length=8, mask_unavailable=True)
@@ -79,24 +80,13 @@ def test_the_masked_actor_never_picks_a_no_op_and_trains_on_the_policy_that_acte
                                        truncated=np.zeros(B, bool), labels=np.full((B, N), -1), carry=carry))
             carry = out.carry
         seen = {}
-
-        def spy(xa):  # the policy PPO trains from, on the rollout's agent-steps (flat rows)
-            with torch.no_grad():
-                if recurrent:
-                    t = {k: torch.as_tensor(v) for k, v in learner.buffer.data.items()}
-                    dist, rows = learner._chunk_policy(learner._chunks(t, learner._actor_features(t),
-                                                                       t["masks"].reshape(-1), learner.buffer.data))
-                    seen["probs"] = torch.empty_like(dist.probs).index_copy(0, rows, dist.probs)
-                else:
-                    seen["probs"] = learner._dist(xa).probs
-            seen["x"] = xa
-
-        learner._before_epochs = spy
+        record_training_start(learner, seen)
         metrics = learner.update()
         assert np.isfinite(metrics["losses/actor"]) and np.isfinite(metrics["actor/entropy"])
         for k, a in enumerate(available.actions):  # training masks as acting did
             off = seen["x"][:, available.columns[k]] < 0.5
-            assert off.any() and (seen["probs"][off, a] == 0).all() and (seen["probs"][~off, a] > 0).all()
+            probs = torch.softmax(seen["logits"], -1)
+            assert off.any() and (probs[off, a] == 0).all() and (probs[~off, a] > 0).all()
 
 
 def test_masking_with_the_mirror_keeps_the_policy_mirror_symmetric():

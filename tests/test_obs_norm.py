@@ -11,6 +11,7 @@ from iso_mj.experiment.runner import env_spec
 from iso_mj.learners.base import Transition, make_learner
 from iso_mj.models.nets import RunningNorm, forward_fast, input_norm_of, ortho_mlp, with_input_norm
 from iso_mj.worlds import make_env
+from ppo_helpers import record_training_start
 
 SMALL = dict(actor_hidden=[16], critic_hidden=[16], rollout_length=8, epochs=1, minibatches=1, obs_norm=True)
 RNN = dict(recurrent=True, rnn_hidden=8, chunk_length=8)
@@ -84,19 +85,7 @@ def test_a_rollout_is_trained_on_under_the_statistics_it_was_acted_on(recurrent)
     assert norm.count == 8 * 2 * 3
     acted = _rollout(learner, spec, rng, steps=8)  # under the statistics of the first rollout
     seen = {}
-
-    def spy(xa):  # the policy PPO's epochs start from: it must be the one that acted
-        with torch.no_grad():
-            if recurrent:
-                t = {k: torch.as_tensor(v) for k, v in learner.buffer.data.items()}
-                dist, rows = learner._chunk_policy(learner._chunks(t, learner._actor_features(t), t["masks"].reshape(-1),
-                                                                   learner.buffer.data))
-                seen["logits"] = torch.empty_like(dist.logits)
-                seen["logits"][rows] = dist.logits
-            else:
-                seen["logits"] = learner._dist(xa).logits
-
-    learner._before_epochs = spy
+    record_training_start(learner, seen)  # the policy PPO's epochs start from: it must be the one that acted
     learner.update()
     np.testing.assert_allclose(seen["logits"].numpy(), torch.log_softmax(torch.as_tensor(acted), -1)
                                .reshape(-1, spec.action_dim).numpy(), atol=1e-5)
