@@ -480,10 +480,10 @@ def test_shaping_is_off_by_default():
     assert (total["approach"] == 0.0).all() and (total["carry"] == 0.0).all()
 
 
-@pytest.mark.parametrize("discount, split", [(1.0, False), (0.9, True)])
-def test_shaping_is_potential_based_over_an_episode(discount, split):
+@pytest.mark.parametrize("discount, split, own", [(1.0, False, False), (0.9, True, False), (1.0, True, True)])
+def test_shaping_is_potential_based_over_an_episode(discount, split, own):
     env = make_env("collection", n_agents=6, reward_approach=0.5, reward_carry=0.3,
-                   shaping_discount=discount, split_among_holders=split)
+                   shaping_discount=discount, split_among_holders=split, shaping_own_deliveries=own)
     env.reset(seed=101)
     start = env.shaping_potentials()
     total = {term: np.zeros(6) for term in REWARD_TERMS}
@@ -568,12 +568,13 @@ def test_carry_needs_hands_pays_a_heavy_resource_only_once_it_has_its_two(split)
     assert [infos[a]["reward/carry"] for a in ("robot_0", "robot_1")] == pytest.approx([-each, -each], abs=0.01)
 
 
-def test_shaping_pays_approach_and_carry_progress_and_never_punishes_grip_or_delivery():
-    env = make_env("collection", n_agents=2, reward_approach=0.5, reward_carry=0.5)
+@pytest.mark.parametrize("own", [False, True])
+def test_shaping_pays_approach_and_carry_progress_and_never_punishes_grip_or_delivery(own):
+    env = make_env("collection", n_agents=2, reward_approach=0.5, reward_carry=0.5, shaping_own_deliveries=own)
     res = FAR.copy()
     res[4] = [3.4, 0.0]  # light, 1.4 m beyond the depot's edge, robot 0 east of it facing west
     env.reset(seed=0)
-    env.set_layout([[4.6, 0.0], [-6.0, -6.0]], [np.pi, 0.0], res)
+    env.set_layout([[4.6, 0.0], [-6.0, 3.6]], [np.pi, 0.0], res)  # robot 1 idles by the far resources
     idle = {"robot_1": STOP}
     reach = lambda: np.linalg.norm(env.resource_positions[4] - env.positions[0]) - 0.2 - 0.28  # noqa: E731
     before = reach()
@@ -603,8 +604,15 @@ def test_shaping_pays_approach_and_carry_progress_and_never_punishes_grip_or_del
         if env.delivered[4]:
             break
     assert env.delivered[4]
-    for agent in ("robot_0", "robot_1"):  # the delivery raises every robot's potentials
-        assert infos[agent]["reward/approach"] > 0.0 and infos[agent]["reward/carry"] >= 0.0
+    # The delivery raises its holder's potentials, and the team's deliveries raise everyone's
+    # (by g reward_approach + d reward_carry) unless each robot counts only its own.
+    assert infos["robot_0"]["reward/approach"] > 0.0 and infos["robot_0"]["reward/carry"] >= 0.0
+    idle_gain = infos["robot_1"]["reward/approach"] + infos["robot_1"]["reward/carry"]
+    if own:
+        assert idle_gain == pytest.approx(0.0, abs=1e-9)  # robot 1 stood still by other resources: nothing of its own changed
+        assert env.shaping_potentials()[0, 0] >= 0.5 * env._approach_span  # robot 0's K is 1
+    else:
+        assert idle_gain == pytest.approx(0.5 * (env._approach_span + env._carry_span), abs=1e-6)
     assert infos["robot_0"]["reward/delivery"] == pytest.approx(5.0)
 
 
