@@ -78,6 +78,9 @@ def test_collection_behaviour_reports_the_heuristics_pace_and_its_two_way_steeri
     assert behaviour.main() == 0
     out = capsys.readouterr().out
     assert "heuristic, 1 episodes: TSR 1.00, 4.0 of 4 resources delivered" in out
+    arrivals = out.split("delivered at steps ")[1].split(" (L light")[0].split()
+    steps = [int(a.removesuffix("L")) for a in arrivals]  # collection-easy: four light ones, in order
+    assert len(steps) == 4 and steps == sorted(steps) and 0 < steps[-1] <= 400, arrivals
     pace = out.splitlines()[-2]
     assert pace.startswith("pace: ") and "(median of 4)" in pace  # four grips, each delivered
     left = float(pace.split("turn left on ")[1].split()[0])

@@ -7,8 +7,8 @@ Plays a run's checkpoint (greedy, or sampled with ``--sampled``) on fresh episod
 (seeds ``--seed``, ``--seed`` + 1, ...) of the world and config it was trained on, and
 reports, for the steps from ``--late`` on (after the opening rush):
 
-* success, deliveries (light and heavy apart: a heavy one needs two robots) and the team's
-  return by term, per episode;
+* success, deliveries (light and heavy apart: a heavy one needs two robots), the step of
+  each delivery and the team's return by term, per episode;
 * robots holding nothing: how often they stand still (speed < 0.05 m/s), how often that
   is next to another robot (centres within ``CROWD`` m: a jam) or alone while a resource
   still needs a hand (parked), and their action mix (grip and release with nothing held
@@ -88,6 +88,7 @@ def main() -> int:
         new_episode = True
         free_for = np.zeros(env.n_agents, dtype=np.int64)
         held_for = np.zeros(env.n_agents, dtype=np.int64)
+        arrivals = []  # (step, "L" or "H") of each delivery this episode: is the episode long enough?
         while env.agents:
             if policy is None:
                 acts = collection_heuristic(env)
@@ -128,6 +129,7 @@ def main() -> int:
             turns += ((motion == LEFT) & live).sum(), ((motion == RIGHT) & live).sum()
             gap_now = np.linalg.norm(env.resource_positions - env.depot, axis=1)
             delivered_now = ~was_delivered & env.delivered
+            arrivals += [f"{env.step_count}{'H' if env.heavy[r] else 'L'}" for r in np.flatnonzero(delivered_now)]
             carrying = holding & ~delivered_now[held]
             progress += (depot_gap - gap_now)[grip[carrying]].tolist()
             progress_facing += facing[carrying].tolist()
@@ -146,7 +148,8 @@ def main() -> int:
         delivered_heavy += heavy_home
         terms = " ".join(f"{k.removeprefix('return_')} {v:.1f}" for k, v in stats.items() if k.startswith("return_"))
         print(f"episode {ep} (seed {args.seed + ep}): success {int(stats['success'])}, delivered "
-              f"{int(stats['delivered'])} ({heavy_home} heavy), {env.step_count} steps; return {stats['return']:.1f} ({terms})")
+              f"{int(stats['delivered'])} ({heavy_home} heavy), {env.step_count} steps; return {stats['return']:.1f} ({terms}); delivered at steps "
+              f"{' '.join(arrivals) or 'none'} (L light, H heavy)")
 
     def share(x: int, of: int) -> str:
         return f"{x / of:.2f}" if of else "n/a"
