@@ -88,7 +88,7 @@ def main() -> int:
         new_episode = True
         free_for = np.zeros(env.n_agents, dtype=np.int64)
         held_for = np.zeros(env.n_agents, dtype=np.int64)
-        arrivals = []  # (step, "L" or "H") of each delivery this episode: is the episode long enough?
+        arrivals = []  # "<step>L" or "<step>H" for each delivery this episode: is the episode long enough?
         while env.agents:
             if policy is None:
                 acts = collection_heuristic(env)
